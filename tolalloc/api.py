@@ -38,12 +38,12 @@ from typing import TYPE_CHECKING
 
 # pipeline.run through its module: one stand-in (a test's) replaces it for every caller
 from . import pipeline
-from .budget import Estimate, enforce, estimate
+from .budget import Estimate, OutputsEstimate, enforce, estimate, estimate_outputs
 from .iotools import ReadLimits
 from .iotools.measurements import has_measurements_sheet
 from .measured import DEFAULT_CPK_TARGET, attach_measured
 from .parallel import open_executor
-from .project import Project, build_stack, output_project, shared_outputs
+from .project import Project, build_stack, shared_outputs
 from .reader import ReadOptions, read_workbook
 from .report import (outputs_summary, outputs_to_dict, summary as run_summary,
                      to_dict as run_document)
@@ -209,9 +209,11 @@ class CheckReport:
         Per stage of the RV model ('stage1', ...), the rows it holds; empty for the others.
     notes, warnings : tuple of str
         What the reader assumed and what it warns about (the lines ``check`` prints).
-    estimate : tolalloc.budget.Estimate or None
+    estimate : tolalloc.budget.Estimate or tolalloc.budget.OutputsEstimate or None
         The Monte Carlo's time estimate (a pilot of one chunk at most; None when the run
-        samples nothing); :func:`check` refuses a run it puts over ``max_seconds``.
+        samples nothing); for several outputs, each output's and the joint Monte Carlo's,
+        their sum held against the limit; :func:`check` refuses a run it puts over
+        ``max_seconds``.
     max_seconds : float
         The time limit the estimate was held against [s].
     outputs : tuple of (str, float, float, str)
@@ -231,7 +233,7 @@ class CheckReport:
     stage_rows: tuple[tuple[str, int], ...] = ()
     notes: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
-    estimate: Estimate | None = None
+    estimate: Estimate | OutputsEstimate | None = None
     max_seconds: float = math.inf
     outputs: tuple[tuple[str, float, float, str], ...] = ()
 
@@ -265,15 +267,17 @@ def check(path: str | os.PathLike, *, model: str | None = None, lower: float | N
     """
     path = Path(path)
     project = read_workbook(path, _read_options(model, lower, upper, columns, limits, settings))
-    # several outputs: their shared stack (a formula model's is that of its first output's
-    # formula, every output's linearised at the nominal on the way), timed as the first
-    # output's workbook (the Settings' window is open)
-    stack = shared_outputs(project)[0] if project.outputs else build_stack(project)
     settings_ = project.settings
-    timed = output_project(project, project.outputs[0]).settings if project.outputs \
-        else settings_
-    found = estimate(timed, stack)  # a pilot of one chunk at most (tolalloc.budget)
-    enforce(found, timed)
+    if project.outputs:
+        # several outputs: their shared stack (a formula model's is that of its first
+        # output's formula, every output's linearised at the nominal on the way); the time
+        # of every output's run and of the joint Monte Carlo, as run_outputs holds it
+        stack = shared_outputs(project)[0]
+        found = estimate_outputs(project)
+    else:
+        stack = build_stack(project)
+        found = estimate(settings_, stack)  # a pilot of one chunk at most (tolalloc.budget)
+    enforce(found, settings_)
     geometry, stage_rows = None, ()
     if settings_.is_rv:
         geometry = project.geometry()

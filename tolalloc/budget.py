@@ -52,6 +52,13 @@ estimated longer is refused before any heavy work (:func:`enforce`, raising
 :class:`~tolalloc.errors.TimeLimitError`, exit status 2; ``tolalloc check`` says the
 estimate), and a run whose Monte Carlo reaches it anyway is stopped between chunks with
 :func:`overrun`'s message (:func:`tolalloc.pipeline.run` gives the Monte Carlo the deadline).
+
+A run of several outputs (:func:`estimate_outputs`, :class:`OutputsEstimate`) is each
+output's run estimated as the workbook of that output alone, then the joint Monte Carlo
+(:func:`tolalloc.outputs.joint_yield`, its own pilot on its own loop), one after another: their
+sum is held against the one ``max_seconds`` of the whole run
+(:func:`tolalloc.pipeline.run_outputs` gives every output's run and the joint Monte Carlo
+the same deadline).
 """
 from __future__ import annotations
 
@@ -67,11 +74,12 @@ from . import rare, sensitivity, whatif
 from .errors import TimeLimitError
 from .formatting import duration
 from .montecarlo import CHUNK, default_workers, plan_simulation
-from .project import Settings
+from .outputs import JOINT_BLOCK, joint_yield
+from .project import Project, Settings, build_stack, output_project, shared_outputs
 from .stack import Stack, unknown_shift_rows
 
-__all__ = ["PILOT_SECONDS", "Estimate", "monte_carlo_runs", "estimate", "enforce", "overrun",
-           "seconds"]
+__all__ = ["PILOT_SECONDS", "Estimate", "OutputsEstimate", "monte_carlo_runs", "estimate",
+           "estimate_outputs", "enforce", "overrun", "seconds"]
 
 #: a model whose chunk would take longer than this is timed on one block alone [s]
 PILOT_SECONDS = 0.25
@@ -267,6 +275,122 @@ def estimate(settings: Settings, stack: Stack, *, samples: int | None = None,
                     rare_evaluations, rare_seconds, standard)
 
 
+@dataclass(frozen=True)
+class OutputsEstimate:
+    """The estimated wall time of a run of several outputs (tolalloc.pipeline.run_outputs):
+    each output's run, estimated as the workbook of that output alone would be
+    (:func:`estimate`), and the joint Monte Carlo after them, one after another; the sum is
+    held against ``max_seconds`` (:func:`enforce` takes it as it takes an :class:`Estimate`).
+
+    outputs : (name, Estimate or None) per output, in the Outputs sheet's order
+    joint : the joint Monte Carlo's estimate (one run of ``samples``, on one core), or None
+    """
+
+    outputs: tuple[tuple[str, Estimate | None], ...]
+    joint: Estimate | None
+
+    def _parts(self) -> list[Estimate]:
+        return [e for _, e in self.outputs if e is not None] + (
+            [self.joint] if self.joint is not None else [])
+
+    def _sum(self, name: str):
+        return sum(getattr(e, name) for e in self._parts())
+
+    @property
+    def seconds(self) -> float:
+        return self._sum("seconds")
+
+    @property
+    def monte_carlo_seconds(self) -> float:
+        return self._sum("monte_carlo_seconds")
+
+    @property
+    def runs(self) -> int:
+        return self._sum("runs")
+
+    @property
+    def what_if_samples(self) -> int:
+        return self._sum("what_if_samples")
+
+    @property
+    def sobol_evaluations(self) -> int:
+        return self._sum("sobol_evaluations")
+
+    @property
+    def sobol_seconds(self) -> float:
+        return self._sum("sobol_seconds")
+
+    @property
+    def rare_evaluations(self) -> int:
+        return self._sum("rare_evaluations")
+
+    @property
+    def rare_seconds(self) -> float:
+        return self._sum("rare_seconds")
+
+    @property
+    def samples(self) -> int:
+        """The samples of every run (one count for all outputs and the joint Monte Carlo)."""
+        return max((e.samples for e in self._parts()), default=0)
+
+    @property
+    def analyses(self) -> str:
+        return " and ".join(dict.fromkeys(e.analyses for e in self._parts() if e.analyses))
+
+    def lines(self) -> list[str]:
+        """The headline (``in all about 1.2 s for 2 outputs and their joint Monte Carlo, one
+        after another``), then each output's and the joint Monte Carlo's own estimate."""
+        parts = [f"{name}: {e.describe()}" if e is not None else f"{name}: no sampling"
+                 for name, e in self.outputs]
+        if self.joint is not None:
+            parts.append(f"the joint Monte Carlo: {self.joint.describe()}")
+        return [f"in all about {duration(self.seconds)} for {len(self.outputs)} outputs"
+                f"{' and their joint Monte Carlo' if self.joint is not None else ''}, one "
+                "after another"] + parts
+
+    def describe(self) -> str:
+        """:meth:`lines` on one line."""
+        headline, *parts = self.lines()
+        return f"{headline}: " + "; ".join(parts)
+
+
+def _joint_rate(stack: Stack, outputs, samples: int) -> tuple[float, int]:
+    """(samples per second, samples timed) of the joint Monte Carlo: one small block timed
+    twice, then one of its own block size where that takes under PILOT_SECONDS (the pilot of
+    :func:`_rate`, on the joint's own loop)."""
+    def timed(size: int) -> float:
+        start = time.perf_counter()
+        joint_yield(stack, outputs, samples=size, seed=0)
+        return time.perf_counter() - start
+
+    small = 1024
+    first = min(timed(small) for _ in range(2))
+    block = min(JOINT_BLOCK, samples)
+    if block <= small or first * block / small > PILOT_SECONDS:
+        return small / first, small
+    return block / min(timed(block) for _ in range(2)), block
+
+
+def estimate_outputs(project: Project, *, samples: int | None = None,
+                     workers: int | None = None, sobol: bool | None = None,
+                     rare_yield: bool | None = None) -> OutputsEstimate:
+    """The estimated time of a run of several outputs (:class:`OutputsEstimate`): each
+    output's :func:`estimate` on its own stack and settings, the run's options for all, and
+    the joint Monte Carlo of ``samples`` over the shared rows, timed by its own pilot. Raises
+    InputError where the run itself would."""
+    stack, outputs = shared_outputs(project)
+    parts = []
+    for spec in project.outputs:
+        alone = output_project(project, spec)
+        parts.append((spec.name, estimate(alone.settings, build_stack(alone), samples=samples,
+                                          workers=workers, sobol=sobol,
+                                          rare_yield=rare_yield)))
+    total = int(project.settings.samples if samples is None else samples)
+    rate, pilot = _joint_rate(stack, outputs, total)
+    joint = Estimate(total / rate, 1, total, rate, pilot, 1, 1.0)
+    return OutputsEstimate(tuple(parts), joint)
+
+
 def seconds(value: float) -> str:
     """A limit in seconds as written: ``300``, ``1,000,000``, ``0.5``."""
     return f"{value:,.10g}"
@@ -277,7 +401,7 @@ def _limit(settings: Settings) -> str:
     return f"max_seconds = {seconds(settings.max_seconds)} s" + (f" ({cell})" if cell else "")
 
 
-def enforce(found: Estimate | None, settings: Settings) -> None:
+def enforce(found: Estimate | OutputsEstimate | None, settings: Settings) -> None:
     """Raise TimeLimitError when the estimate is over ``max_seconds`` (module docstring)."""
     if found is None or found.seconds <= settings.max_seconds:
         return

@@ -218,8 +218,12 @@ def _check_one(path: Path, args) -> None:
     if read.estimate is not None:
         label = ("Monte Carlo" if read.estimate.runs or read.estimate.what_if_samples
                  else "time")
-        print(f"  {label}: {read.estimate.describe()}; the limit is max_seconds = "
+        headline, *parts = (read.estimate.lines() if read.outputs
+                            else [read.estimate.describe()])
+        print(f"  {label}: {headline}; the limit is max_seconds = "
               f"{seconds(read.max_seconds)} s")
+        for part in parts:
+            print(f"    {part}")
     for note in read.notes:
         print(f"  note: {note}")
     for warning in read.warnings:

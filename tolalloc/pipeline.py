@@ -318,6 +318,11 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                           f"are allocated by one of {', '.join(JOINT_METHODS)} (one allocation "
                           f"for every window), not {settings.method}; set method to one of them "
                           "or none"])
+    # one limit for the whole run: every output's run and the joint Monte Carlo together
+    # within max_seconds, estimated before any work (tolalloc.budget)
+    found = budget.estimate_outputs(project, samples=samples, workers=options.workers,
+                                    sobol=options.sobol, rare_yield=options.rare_yield)
+    budget.enforce(found, settings)
     if settings.method != "none":
         allocated_outputs = outputs
         split = joint_split(settings.joint_yield_target, len(outputs))
@@ -354,24 +359,44 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                                       criterion=settings.criterion)
         if allocation.status == "optimal":
             final = allocation.allocated_stack(stack)
-    single = dataclasses.replace(options, seed=seed, samples=samples)
-    if final is not stack:
-        # each output run as the workbook of that output alone with the joint allocation as
-        # its own: the workbook bands as submitted, and the allocated ones, each so labelled
-        results = tuple((spec.name, run(output_project(project, spec), dataclasses.replace(
-            single, allocation=allocation.for_output(k, spec.lower_limit, spec.upper_limit))))
-            for k, spec in enumerate(project.outputs))
-    else:
-        plain = dataclasses.replace(project, settings=dataclasses.replace(settings, method="none"))
-        results = tuple((spec.name, run(output_project(plain, spec), single))
-                        for spec in project.outputs)
+    started = time.time()
+    limit = started + settings.max_seconds
+    single = dataclasses.replace(options, seed=seed, samples=samples, deadline=(
+        limit if options.deadline is None else min(limit, options.deadline)))
+
+    def timed(what: str, work: Callable):
+        """``work()`` under the run's one limit; past max_seconds the error names ``what``
+        and the outputs done (past the caller's own deadline, its error as raised)."""
+        try:
+            return work()
+        except TimeLimitError:
+            elapsed = time.time() - started
+            if elapsed >= settings.max_seconds:
+                done = (f" ({', '.join(name for name, _ in results)} done)" if results
+                        else "")
+                raise budget.overrun(settings, elapsed, found, f"{what}{done}") from None
+            raise
+
+    results: list = []
+    plain = dataclasses.replace(project, settings=dataclasses.replace(settings, method="none"))
+    for k, spec in enumerate(project.outputs):
+        if final is not stack:
+            # each output run as the workbook of that output alone with the joint allocation
+            # as its own: the workbook bands as submitted, and the allocated ones, each so
+            # labelled
+            alone = output_project(project, spec)
+            own = dataclasses.replace(single, allocation=allocation.for_output(
+                k, spec.lower_limit, spec.upper_limit))
+        else:
+            alone, own = output_project(plain, spec), single
+        results.append((spec.name, timed(f"the run of the output {spec.name}",
+                                         lambda: run(alone, own))))
+    results = tuple(results)
     if settings.is_formula and final is not stack:
         warnings.extend(_linearised_misses(settings.criterion, project.outputs,
                                            [single for _, single in results]))
-    # the joint Monte Carlo under the Settings' max_seconds too (and the caller's deadline)
-    limit = time.time() + settings.max_seconds
-    joint = joint_yield(final, outputs, samples=samples, seed=seed,
-                        deadline=limit if options.deadline is None else min(limit, options.deadline))
+    joint = timed("the joint Monte Carlo", lambda: joint_yield(
+        final, outputs, samples=samples, seed=seed, deadline=single.deadline))
     exact = None
     if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula:
         exact = joint_yield_normal(final, outputs)
