@@ -275,6 +275,12 @@ def estimate(settings: Settings, stack: Stack, *, samples: int | None = None,
                     rare_evaluations, rare_seconds, standard)
 
 
+def _summed(name: str) -> property:
+    """The property ``name`` of :class:`OutputsEstimate`: the sum of its parts'."""
+    return property(lambda self: sum(getattr(e, name) for e in self._parts()),
+                    doc=f"The parts' {name}, summed.")
+
+
 @dataclass(frozen=True)
 class OutputsEstimate:
     """The estimated wall time of a run of several outputs (tolalloc.pipeline.run_outputs):
@@ -293,40 +299,14 @@ class OutputsEstimate:
         return [e for _, e in self.outputs if e is not None] + (
             [self.joint] if self.joint is not None else [])
 
-    def _sum(self, name: str):
-        return sum(getattr(e, name) for e in self._parts())
-
-    @property
-    def seconds(self) -> float:
-        return self._sum("seconds")
-
-    @property
-    def monte_carlo_seconds(self) -> float:
-        return self._sum("monte_carlo_seconds")
-
-    @property
-    def runs(self) -> int:
-        return self._sum("runs")
-
-    @property
-    def what_if_samples(self) -> int:
-        return self._sum("what_if_samples")
-
-    @property
-    def sobol_evaluations(self) -> int:
-        return self._sum("sobol_evaluations")
-
-    @property
-    def sobol_seconds(self) -> float:
-        return self._sum("sobol_seconds")
-
-    @property
-    def rare_evaluations(self) -> int:
-        return self._sum("rare_evaluations")
-
-    @property
-    def rare_seconds(self) -> float:
-        return self._sum("rare_seconds")
+    seconds = _summed("seconds")
+    monte_carlo_seconds = _summed("monte_carlo_seconds")
+    runs = _summed("runs")
+    what_if_samples = _summed("what_if_samples")
+    sobol_evaluations = _summed("sobol_evaluations")
+    sobol_seconds = _summed("sobol_seconds")
+    rare_evaluations = _summed("rare_evaluations")
+    rare_seconds = _summed("rare_seconds")
 
     @property
     def samples(self) -> int:
