@@ -518,6 +518,18 @@ class JointYield(_Yield, total=False):
     confidence: Share
 
 
+class JointRare(TypedDict, total=False):
+    """Bounds on the joint failure rate from every output's rare-event yield
+    (tolalloc.outputs.JointFailureBounds)."""
+
+    failure_low: Share
+    failure_high: Share
+    interval: Pair
+    confidence: Share
+    worst: str
+    rates: dict[str, Share]
+
+
 class OutputAchieved(TypedDict, total=False):
     name: Required[str]
     worst_case_min: Number
@@ -575,6 +587,8 @@ class Outputs(TypedDict, total=False):
     joint_exact: JointYield | None
     #: the joint yield against the Settings' joint_yield_target (None without one)
     joint_verdict: Verdict | None
+    #: bounds on the joint failure rate where every output has a rare-event yield
+    joint_rare: JointRare | None
     allocation: JointAllocation | None
     warnings: list[str]  # the run's own, about the outputs together
     runs: list[OutputRun]

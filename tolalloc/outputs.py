@@ -219,6 +219,56 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
                       max(failures, key=failures.get), confidence)
 
 
+@dataclass(frozen=True)
+class JointFailureBounds:
+    """Bounds on the joint failure rate P(some output outside its window) at ppm level, from
+    each output's own rare-event failure rate p_k (tolalloc.rare; its two sides added, being
+    disjoint): max_k p_k <= P <= sum_k p_k whatever the outputs share (the union holds each
+    event; Boole's inequality), the lower bound reached when one output's failures contain
+    the others', the upper when no two fail together. With each output's interval
+    [l_k, h_k]: max_k l_k <= P <= min(1, sum_k h_k), holding at once with confidence at
+    least 1 - m (1 - c) over the m sampled sides' intervals of confidence c each
+    (Bonferroni; an exact side's interval is its grid error, not a sampling interval, and is
+    not counted: 1 where every side is exact).
+
+    low, high : float  [1]  the bounds from the estimates
+    interval : (low, high)  [1]  the bounds from the intervals
+    confidence : float  [1]  at least, of ``interval``
+    worst : str  the output of the largest p_k
+    rates : dict name -> p_k  [1]
+    """
+
+    low: float
+    high: float
+    interval: tuple[float, float]
+    confidence: float
+    worst: str
+    rates: dict
+
+    def to_dict(self) -> dict:
+        """The ``outputs.joint_rare`` object of the run document."""
+        return {"failure_low": float(self.low), "failure_high": float(self.high),
+                "interval": [float(v) for v in self.interval],
+                "confidence": float(self.confidence), "worst": self.worst,
+                "rates": {k: float(v) for k, v in self.rates.items()}}
+
+
+def joint_failure_bounds(rare_yields: dict, side_confidence: float) -> JointFailureBounds:
+    """:class:`JointFailureBounds` of the outputs' rare-event yields (name ->
+    tolalloc.rare.RareYield), each side's interval of ``side_confidence``."""
+    if not rare_yields:
+        raise ValueError("no output's rare-event yield to bound the joint failure rate with")
+    rates = {name: r.below.estimate + r.above.estimate for name, r in rare_yields.items()}
+    lows = [r.below.interval[0] + r.above.interval[0] for r in rare_yields.values()]
+    highs = [r.below.interval[1] + r.above.interval[1] for r in rare_yields.values()]
+    sampled = sum(side.method != "exact" for r in rare_yields.values()
+                  for side in (r.below, r.above))
+    return JointFailureBounds(
+        max(rates.values()), min(1.0, sum(rates.values())),
+        (max(lows), min(1.0, sum(highs))), max(0.0, 1.0 - sampled * (1.0 - side_confidence)),
+        max(rates, key=rates.get), rates)
+
+
 def output_covariance(stack: Stack, outputs: Sequence[Output]) -> tuple[np.ndarray, np.ndarray]:
     """(mean vector, covariance matrix) of the outputs from the rows' moments: offset + A mu and
     A D R D A^T (R the identity for independent rows)."""

@@ -145,6 +145,9 @@ SUBSET_MAX_LEVELS = 50
 STEP = 1e-4
 Z95 = 1.959963984540054
 SIDES = ("below", "above")
+#: the confidence of each side's interval (module docstring; an exact side's interval is its
+#: grid error, counted at the same confidence where intervals are combined)
+SIDE_CONFIDENCE = 0.95
 
 
 # --------------------------------------------------------------------------------------

@@ -186,6 +186,7 @@ def outputs_to_dict(result: OutputsRunResult) -> RunDocument:
         "joint": result.joint.to_dict(),
         "joint_exact": None if result.joint_exact is None else result.joint_exact.to_dict(),
         "joint_verdict": _verdict_dict(judge_joint(result)),
+        "joint_rare": None if result.joint_rare is None else result.joint_rare.to_dict(),
         "allocation": None if result.allocation is None else result.allocation.to_dict(),
         "warnings": list(result.warnings),
         "runs": [{"name": name, "document": to_dict(single)} for name, single in result.outputs]}
@@ -205,6 +206,15 @@ def outputs_summary(result: OutputsRunResult) -> str:
     joint_verdict = judge_joint(result)
     if joint_verdict is not None:
         lines.append(f"  joint       {joint_verdict.headline}")
+    bounds = result.joint_rare
+    if bounds is not None:
+        low, high = bounds.interval
+        confidence = ("every side exact" if bounds.confidence == 1.0
+                      else f">= {bounds.confidence:.0%}")
+        lines.append(f"  joint failure {_ppm(bounds.low)} .. {_ppm(bounds.high)} from each "
+                     f"output's rare-event yield (the largest .. their sum; with their "
+                     f"intervals {_ppm(low)} .. {_ppm(high)}, {confidence}); "
+                     f"the largest: {bounds.worst}")
     if result.allocation is not None:
         lines.append(f"  allocation  {result.allocation.message}")
     width = max(len(name) for name, _ in result.outputs)

@@ -12,8 +12,9 @@ from typing import TYPE_CHECKING
 
 from . import rv
 from .document import ERROR, WARNING, Message
-from .outputs import JointYield
+from .outputs import JointYield, joint_failure_bounds
 from .project import Project
+from .rare import SIDE_CONFIDENCE
 from .stack import Stack, StackResult
 
 if TYPE_CHECKING:  # the heavy modules load only when a run needs them
@@ -199,6 +200,15 @@ class OutputsRunResult:
     @property
     def warnings(self) -> tuple[str, ...]:
         return tuple(m.text for m in self.messages if m.level == WARNING)
+
+    @property
+    def joint_rare(self):
+        """Bounds on the joint failure rate from every output's rare-event yield
+        (tolalloc.outputs.JointFailureBounds), None unless every output has one."""
+        rares = {name: single.rare_yield for name, single in self.outputs}
+        if not rares or any(r is None for r in rares.values()):
+            return None
+        return joint_failure_bounds(rares, SIDE_CONFIDENCE)
 
     @property
     def exit_code(self) -> int:

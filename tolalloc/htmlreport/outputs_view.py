@@ -7,7 +7,7 @@ Like :mod:`.view` it computes nothing: every number is a document value formatte
 workbook's rules and tagged with its dotted document key."""
 from __future__ import annotations
 
-from .formatting import number
+from .formatting import FORMATS, Number, number
 from .view import STATUS_LABELS, run_view
 
 
@@ -72,6 +72,29 @@ def joint_view(section: dict, key: str) -> dict | None:
             "worst": joint.get("worst") or "",
             "failures": [(name, number(value, "share", f"{prefix}failures.{name}"))
                          for name, value in (joint.get("failures") or {}).items()]}
+
+
+def _ppm(value, key: str) -> Number:
+    """A share of the document shown in ppm (3 significant digits, as the run summary)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return number(None)
+    return Number(value, FORMATS["ppm3"](value * 1e6), key, factor=1e6)
+
+
+def joint_rare_view(section: dict) -> dict | None:
+    """Bounds on the joint failure rate from every output's rare-event yield
+    (``outputs.joint_rare``), in ppm."""
+    bounds = section.get("joint_rare")
+    if not bounds:
+        return None
+    low, high = bounds.get("interval") or (None, None)
+    prefix = "outputs.joint_rare."
+    return {"low": _ppm(bounds.get("failure_low"), prefix + "failure_low"),
+            "high": _ppm(bounds.get("failure_high"), prefix + "failure_high"),
+            "interval_low": _ppm(low, prefix + "interval.0"),
+            "interval_high": _ppm(high, prefix + "interval.1"),
+            "confidence": number(bounds.get("confidence"), "share", prefix + "confidence"),
+            "worst": bounds.get("worst") or ""}
 
 
 def joint_verdict_view(section: dict) -> dict | None:
@@ -141,7 +164,7 @@ def outputs_view(document: dict) -> dict | None:
                      if section["runs"] else [])
     return {"count": len(rollup), "rows": stack_rows, "rollup": rollup,
             "joint": joint_view(section, "joint"), "exact": joint_view(section, "joint_exact"),
-            "verdict": joint_verdict_view(section),
+            "verdict": joint_verdict_view(section), "rare": joint_rare_view(section),
             "allocation": allocation_view(section),
             "warnings": [str(w) for w in section.get("warnings") or []],
             "units": sorted({row["unit"] for row in rollup if row["unit"]}),
