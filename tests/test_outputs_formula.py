@@ -148,8 +148,13 @@ def test_joint_allocation_of_linear_formulas_is_the_linear_models(book):
     assert formula.allocation.status == plain.allocation.status == "optimal"
     for ours, theirs in zip(formula.allocation.rows, plain.allocation.rows):
         assert (ours.lower, ours.upper) == pytest.approx((theirs.lower, theirs.upper), abs=1e-9)
-    assert any("allocation of the formula outputs is linearised: each formula's gradient at "
-               "the nominal is its sensitivities" in w for w in formula.warnings)
+    # linear formulas: the first joint allocation meets both windows on the formulas, nothing
+    # is re-linearised, and no warning says the allocation is only linearised
+    assert formula.allocation.message.startswith(
+        "least-cost allocation (worst-case) of the formula outputs meets all 2 windows: the true "
+        "worst case of the allocated bands, evaluated on each formula: bore gap [")
+    assert "re-linearised" not in formula.allocation.message
+    assert not any("lineari" in w for w in formula.warnings)
 
 
 def test_joint_allocation_of_nonlinear_formulas_is_judged_on_the_formulas(book):
@@ -167,16 +172,13 @@ def test_joint_allocation_of_nonlinear_formulas_is_judged_on_the_formulas(book):
     for name, expected in (("area", area), ("distance", distance)):
         found = dict(multi.outputs)[name].allocated_evaluation.worst_case["total"]
         assert found == pytest.approx(expected, abs=1e-9)
-    assert any("allocation of the formula outputs is linearised" in w for w in multi.warnings)
-    # the linearised allocation puts the distance's worst case at the window's edge; its
-    # curvature (SQRT(X^2+Y^2) is convex: above its tangent plane) carries the true
-    # maximum beyond 0.3, and that is said; the area's stays inside (checked by hand above)
-    assert distance[1] > 0.3 + 1e-5 and 10.5 < area[0] < area[1] < 13.5
-    assert (f"distance: the bands of the linearised joint allocation, evaluated on its "
-            f"formula, reach a worst case [{distance[0]:.6g}, {distance[1]:.6g}] mm beyond the "
-            "window [-0.3, 0.3]: the formula curves over the bands; narrow the envelopes of its "
-            "rows, or widen its window") in multi.warnings
-    assert not any(w.startswith("area:") for w in multi.warnings)
+    # re-linearised and verified on the formulas: the distance's true maximum (SQRT(X^2+Y^2)
+    # is convex: above its tangent plane) is brought back to its window's edge; the area's
+    # stays inside (both checked by hand above)
+    assert -0.3 - 1e-9 <= distance[0] < distance[1] <= 0.3 + 1e-9
+    assert distance[1] > 0.3 - 1e-6 and 10.5 < area[0] < area[1] < 13.5
+    assert "re-linearised 1 time at the new bands' centres" in multi.allocation.message
+    assert not any("lineari" in w for w in multi.warnings)
 
 
 def test_check_and_run_from_the_command_line(book, capsys):

@@ -155,7 +155,8 @@ def run(project: Project, options: RunOptions | None = None) -> RunResult:
         if allocation.status == "optimal":
             for side, stack in stacks.items():
                 # a formula's own allocation is verified on it; one made elsewhere (the joint
-                # allocation, linearised) is applied to the formula's stack and evaluated on it
+                # allocation, verified on every formula) is applied to the formula's stack and
+                # evaluated on it
                 allocated[side] = (dataclasses.replace(verified, shift_side=side)
                                    if settings.is_formula and options.allocation is None
                                    else allocated_stack(stack, allocation))
@@ -337,21 +338,14 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                     "split over the outputs: conservative, the joint yield may well be higher; "
                     "the joint Monte Carlo checks it); each output's own verdict keeps its own "
                     "yield target.")
-        linear = stack
-        if settings.is_formula:
-            # each formula linearised at the nominal (its gradient, shared_outputs): the joint
-            # allocation is of that linear system; the numbers after it are the formulas'
-            linear = dataclasses.replace(stack, function=None)
-            allocated_outputs = tuple(dataclasses.replace(o, formula=None)
-                                      for o in allocated_outputs)
-            warnings.append(
-                f"The joint {settings.method} allocation of the formula outputs is linearised: "
-                "each formula's gradient at the nominal is its sensitivities, the formula's "
-                "curvature over the bands is not in it, and it is not re-linearised as a single "
-                "formula's allocation is. Each output's allocated numbers and the joint yield "
-                "are evaluated on the formulas themselves: check their verdicts.")
-        allocation = allocate_outputs(linear, allocated_outputs, method=settings.method,
-                                      criterion=settings.criterion)
+        if settings.is_formula:  # verified and re-linearised on the formulas
+            from .formula_model import allocate_outputs as allocate_formulas
+
+            allocation = allocate_formulas(stack, allocated_outputs, method=settings.method,
+                                           criterion=settings.criterion)
+        else:
+            allocation = allocate_outputs(stack, allocated_outputs, method=settings.method,
+                                          criterion=settings.criterion)
         if allocation.status == "optimal":
             final = allocation.allocated_stack(stack)
     single = dataclasses.replace(options, seed=seed, samples=samples)
@@ -365,9 +359,8 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
         plain = dataclasses.replace(project, settings=dataclasses.replace(settings, method="none"))
         results = tuple((spec.name, run(output_project(plain, spec), single))
                         for spec in project.outputs)
-    if settings.is_formula and final is not stack:
-        warnings.extend(_linearised_misses(settings.criterion, project.outputs,
-                                           [single for _, single in results]))
+    if settings.is_formula and final is not stack and settings.criterion == "statistical":
+        warnings.extend(_yield_misses(project.outputs, [single for _, single in results]))
     # the joint Monte Carlo under the Settings' max_seconds too (and the caller's deadline)
     limit = time.time() + settings.max_seconds
     joint = joint_yield(final, outputs, samples=samples, seed=seed,
@@ -393,32 +386,23 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                             tuple(map(warning, warnings)))
 
 
-def _linearised_misses(criterion: str, specs, results) -> list[str]:
-    """A warning for each formula output whose allocated bands, evaluated on its formula, miss
-    what the linearised joint allocation aimed at: the window (worst case) or the yield target
-    (statistical)."""
-    from .formula_model import SLACK
-
+def _yield_misses(specs, results) -> list[str]:
+    """A warning for each formula output whose allocated bands, which the joint allocation
+    verified by the normal approximation on its formula (second-order mean -+ z sigma inside
+    the window), give a predicted yield (the run's, a Monte Carlo of the formula where it is
+    not linear over the bands) below its yield target."""
     found = []
     for spec, single in zip(specs, results):
-        evaluation = single.allocated_evaluation
-        lower, upper = spec.lower_limit, spec.upper_limit
-        if criterion == "worst-case":
-            low, high = evaluation.worst_case["total"]
-            slack = SLACK * (upper - lower if math.isfinite(upper - lower) else 1.0)
-            if low >= lower - slack and high <= upper + slack:
-                continue
-            miss = (f"reach a worst case [{low:.6g}, {high:.6g}] {spec.unit} beyond the window "
-                    f"[{lower:.6g}, {upper:.6g}]")
-        else:
-            predicted = evaluation.statistical["predicted_yield"]
-            if predicted >= spec.yield_target:
-                continue
-            miss = (f"give a predicted yield of {percent(predicted)}, below its yield target "
-                    f"{percent(spec.yield_target)}")
-        found.append(f"{spec.name}: the bands of the linearised joint allocation, evaluated on "
-                     f"its formula, {miss}: the formula curves over the bands; narrow the "
-                     "envelopes of its rows, or widen its window")
+        statistical = single.allocated_evaluation.statistical
+        if statistical["predicted_yield"] >= spec.yield_target:
+            continue
+        found.append(f"{spec.name}: the bands of the joint allocation meet its yield target by "
+                     "the normal approximation on its formula (second-order mean -+ z sigma "
+                     f"inside the window), but give a predicted yield of "
+                     f"{percent(statistical['predicted_yield'])} ({statistical['method']}), "
+                     f"below its yield target {percent(spec.yield_target)}: the formula's "
+                     "distribution over the bands is not normal; allocate with the worst-case "
+                     "criterion, or narrow the envelopes of its rows")
     return found
 
 

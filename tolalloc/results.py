@@ -183,7 +183,8 @@ class OutputsRunResult:
         succeeded, else the workbook's)
     joint : the Monte Carlo joint yield over the shared rows (tolalloc.outputs.joint_yield)
     joint_exact : the exact joint yield where every row is normal, else None
-    allocation : the joint allocation (tolalloc.allocation.allocate_outputs), None when the
+    allocation : the joint allocation (tolalloc.allocation.allocate_outputs; of formula outputs
+        tolalloc.formula_model.allocate_outputs, verified on the formulas), None when the
         Settings' method is none
     messages : what the run has to say about the outputs together (warnings)
     """

@@ -84,7 +84,7 @@ allocation for several outputs at once, :func:`allocate_outputs`, its own docstr
 from .diagnostics import LISTED_ROWS
 from .joint import JOINT_METHODS, JointAllocation, OutputAchieved, allocate_outputs
 from .methods import LIMIT_TOLERANCE, allocate
-from .problem import coverage_factor, row_cost
+from .problem import coverage_factor, row_cost, window_size
 from .result import (AT_LIMITS, COST_MODELS, CRITERIA, METHODS, AllocatedRow, AllocationResult,
                      allocated_stack)
 from .solve import SOLVER_MARGIN
@@ -93,4 +93,4 @@ from .verify import VERIFY_TOLERANCE
 __all__ = ["METHODS", "CRITERIA", "COST_MODELS", "AT_LIMITS", "VERIFY_TOLERANCE", "SOLVER_MARGIN",
            "LIMIT_TOLERANCE", "LISTED_ROWS", "AllocatedRow", "AllocationResult", "coverage_factor",
            "row_cost", "allocated_stack", "allocate", "JOINT_METHODS", "JointAllocation", "OutputAchieved",
-           "allocate_outputs"]
+           "allocate_outputs", "window_size"]

@@ -57,7 +57,7 @@ from ..outputs import Output, check_linear, output_stack, shared_directions
 from ..stack import Stack
 from .conic import cost_objective, load_cvxpy
 from .diagnostics import LISTED_ROWS, fmt, window_message
-from .problem import CostTable, coverage_factor, prepare
+from .problem import CostTable, coverage_factor, prepare, window_size
 from .result import CRITERIA, AllocatedRow, AllocationResult
 from .solve import (CLARABEL_OPTIONS, OSQP_OPTIONS, SOLVER_MARGIN, SolverFailure,
                     _CLARABEL_RELAXED, _SCS_OPTIONS, solve_statement)
@@ -197,12 +197,6 @@ class JointProblem:
         return found
 
 
-def _size(lower: float, upper: float) -> float:
-    if math.isfinite(upper - lower):
-        return max(upper - lower, 1e-300)
-    return max([abs(v) for v in (lower, upper) if math.isfinite(v)] + [1e-300])
-
-
 def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> JointProblem:
     """The joint problem's data (module docstring); InputError for a stack it cannot take."""
     check_linear(stack, outputs)
@@ -245,7 +239,7 @@ def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> Jo
     return JointProblem(stack, tuple(outputs), criterion, free, fixed, a, z,
                         np.array([o.lower_limit for o in outputs], dtype=float),
                         np.array([o.upper_limit for o in outputs], dtype=float),
-                        np.array([_size(o.lower_limit, o.upper_limit) for o in outputs]),
+                        np.array([window_size(o.lower_limit, o.upper_limit) for o in outputs]),
                         lower0, upper0, env_low, env_high, min_width, scale,
                         np.array([m.sigma for m in unit]), np.array([m.mean for m in unit]), factor)
 

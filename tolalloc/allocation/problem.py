@@ -275,9 +275,13 @@ def fixed_centre_room(problem: Problem) -> np.ndarray:
                                        problem.envelope_upper - centre), 0.0)
 
 
-def output_size(problem: Problem) -> float:
+def window_size(lower: float, upper: float) -> float:
     """The window width, or the larger finite limit for a one-sided window  [output unit]."""
-    if math.isfinite(problem.window):
-        return max(problem.window, 1e-300)
-    finite = [abs(v) for v in (problem.lower_limit, problem.upper_limit) if math.isfinite(v)]
-    return max(finite + [1e-300])
+    if math.isfinite(upper - lower):
+        return max(upper - lower, 1e-300)
+    return max([abs(v) for v in (lower, upper) if math.isfinite(v)] + [1e-300])
+
+
+def output_size(problem: Problem) -> float:
+    """:func:`window_size` of the problem's window  [output unit]."""
+    return window_size(problem.lower_limit, problem.upper_limit)
