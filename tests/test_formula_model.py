@@ -141,3 +141,33 @@ def test_a_formula_typed_as_a_formula_in_excel_is_read_as_its_text(tmp_path):
                   cached_values={("Settings", "B3"): ExcelError("#NAME?")}, mark_as_output=False)
     project = read_workbook(tmp_path / "saved.xlsx")
     assert project.formula.text == "=A-B"
+
+
+def test_a_one_sided_window_is_verified_on_the_formula():
+    # the verification's slack is 1e-9 of the window's size (tolalloc.allocation.window_size:
+    # the finite limit for a one-sided window), not of its infinite width: the distance
+    # SQRT(X^2+Y^2) of X = 3, Y = 4 with an upper limit only must come back at most 5.3 at the
+    # far corner, which the nominal linearisation (slopes 0.6, 0.8) overshoots
+    from tolalloc import formula_model
+    from tolalloc.allocation import allocate
+    from tolalloc.formula import compile_expression
+    from tolalloc.project import formula_stack
+    from tolalloc.stack import Contributor
+
+    rows = tuple(Contributor(id=name, nominal=nominal, lower=-0.5, upper=0.5,
+                             distribution="uniform") for name, nominal in (("X", 3.0), ("Y", 4.0)))
+    formula = compile_expression("SQRT(X^2+Y^2)", ["X", "Y"])
+    stack = formula_stack(formula, rows, "mm")
+    result, allocated = formula_model.allocate(stack, formula, -math.inf, 5.3,
+                                               method="least-cost", criterion="worst-case",
+                                               yield_target=0.9973)
+    assert result.status == "optimal"
+    (x, y) = [(r.lower, r.upper) for r in result.rows]
+    far = math.hypot(3.0 + x[1], 4.0 + y[1])  # the distance's largest value: the far corner
+    assert 5.29 < far <= 5.3 + 5.3e-9
+    # the nominal linearisation's own bands reach beyond it (the formula is convex)
+    first = allocate(stack, -math.inf, 5.3, method="least-cost", criterion="worst-case",
+                     yield_target=0.9973)
+    (x, y) = [(r.lower, r.upper) for r in first.rows]
+    assert math.hypot(3.0 + x[1], 4.0 + y[1]) > 5.3 + 1e-4
+    assert "re-linearised 1 time" in result.message

@@ -190,3 +190,29 @@ def test_a_formula_that_cannot_be_met_says_which_output_misses_and_by_how_much(b
                                                                       for r in KINKED]
     square = allocation.outputs[0]
     assert square.binds and square.upper_margin == pytest.approx(1.1 - high, abs=1e-9)
+
+
+def test_a_statistical_allocation_the_monte_carlo_of_a_formula_misses_is_said(book):
+    # EXP(4 X) of a normal X is lognormal: its upper tail is heavier than the normal the
+    # statistical criterion assumes, so mean + z sigma at the upper limit leaves more than
+    # (1 - p) / 2 above it
+    rows = [("X", -0.3, 0.3, 0.0, "normal"), ("Y", -0.3, 0.3, 1.0, "normal")]
+    formulas = {"growth": ("EXP(4*X)", (0.0, 1.5)), "gap": ("Y-X", (0.5, 1.5))}
+    multi = run_outputs(workbook(book, rows, formulas, "statistical", "growth.xlsx"),
+                        RunOptions(samples=200_000))
+    assert multi.allocation.status == "optimal"
+    (x_low, x_high), _ = bands_of(multi.allocation.rows, [0.0, 1.0])
+    # closed form: X ~ N(centre, (width / 6)^2), 0 <= EXP(4 X) <= 1.5 iff X <= ln(1.5) / 4
+    exact = norm.cdf((math.log(1.5) / 4 - 0.5 * (x_low + x_high)) / ((x_high - x_low) / 6))
+    assert exact < 0.9973 - 1e-3
+    growth = dict(multi.outputs)["growth"].allocated_evaluation.statistical
+    assert growth["basis"] == "monte-carlo"
+    predicted = growth["predicted_yield"]
+    assert predicted == pytest.approx(exact, abs=5 * math.sqrt(exact * (1 - exact) / 200_000))
+    assert (f"growth: the bands of the joint allocation meet its yield target by the normal "
+            "approximation on its formula (second-order mean -+ z sigma inside the window), but "
+            f"give a predicted yield of {100 * predicted:.4f}% ({growth['method']}), below its "
+            "yield target 99.7300%: the formula's distribution over the bands is not normal; "
+            "allocate with the worst-case criterion, or narrow the envelopes of its rows"
+            ) in multi.warnings
+    assert not any(w.startswith("gap:") for w in multi.warnings)
