@@ -7,6 +7,7 @@ scipy's SLSQP on the formula constraints."""
 import dataclasses
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -216,3 +217,34 @@ def test_a_statistical_allocation_the_monte_carlo_of_a_formula_misses_is_said(bo
             "allocate with the worst-case criterion, or narrow the envelopes of its rows"
             ) in multi.warnings
     assert not any(w.startswith("gap:") for w in multi.warnings)
+
+
+def test_the_pin_s_two_gaps_cannot_both_be_met_while_its_offsets_are_kept(tmp_path):
+    # samples/pin-in-bore-two-gaps.xlsx allocated by least cost, worst case: the offsets have
+    # slope 0 at the nominal (kept at +-0.005 mm each), so the eccentricity reaches
+    # e = sqrt(0.01^2 + 0.01^2) = 0.01414 mm; near gap (D - d) / 2 - e >= 0 needs
+    # (D - d) / 2 >= 0.01414, far gap (D - d) / 2 + e <= 0.022 needs (D - d) / 2 <= 0.00786:
+    # no bands of the bore and pin meet both, and the allocation must say so
+    import openpyxl
+
+    from tolalloc.schema import SETTINGS_SHEET
+
+    sample = Path(__file__).resolve().parent.parent / "samples" / "pin-in-bore-two-gaps.xlsx"
+    workbook = openpyxl.load_workbook(sample)
+    for key, value in workbook[SETTINGS_SHEET].iter_rows(min_row=2, max_col=2):
+        if key.value == "method":
+            value.value = "least-cost"
+        if key.value == "criterion":
+            value.value = "worst-case"
+    workbook.save(tmp_path / "gaps.xlsx")
+    multi = run_outputs(read_workbook(tmp_path / "gaps.xlsx"), RunOptions(samples=4000))
+    allocation = multi.allocation
+    assert allocation.status == "infeasible" and allocation.criterion == "worst-case"
+    assert allocation.message.startswith("Infeasible: with every free row at its minimum width "
+                                         "the windows cannot all be met at once")
+    assert allocation.message.endswith(
+        "after 1 re-linearisation at the new bands' centres, to make room for the formulas' "
+        "curvature)")
+    kept = {r.id: r.reason for r in allocation.rows}
+    assert all(kept[i] == "zero sensitivity in every output" for i in ("xb", "yb", "xp", "yp"))
+    assert not any(w.startswith("Each output is judged twice") for w in multi.warnings)

@@ -23,6 +23,9 @@ itself (the true worst case for the worst-case criterion, the second-order mean 
 the statistical one). Where the check fails it narrows the window the linear allocation aims
 at by what the formula overshot, re-linearises at the new bands' centres and allocates again,
 up to :data:`ITERATIONS` times; if the check still fails it says by how much and why.
+:func:`allocate_outputs` does the same for several formula outputs and their one joint
+allocation (tolalloc.allocation.allocate_outputs of their linearisations): each output's window
+narrowed by its own formula's overshoot, every formula re-linearised at the bands' centres.
 """
 from __future__ import annotations
 
