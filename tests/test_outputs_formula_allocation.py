@@ -248,3 +248,26 @@ def test_the_pin_s_two_gaps_cannot_both_be_met_while_its_offsets_are_kept(tmp_pa
     kept = {r.id: r.reason for r in allocation.rows}
     assert all(kept[i] == "zero sensitivity in every output" for i in ("xb", "yb", "xp", "yp"))
     assert not any(w.startswith("Each output is judged twice") for w in multi.warnings)
+
+
+def test_the_iteration_limit_says_which_outputs_still_miss(book, monkeypatch):
+    # one joint allocation allowed: the nominal linearisation's bands, whose misses on the
+    # formulas (brute force over the bands) the message must give
+    from tolalloc import formula_model
+
+    monkeypatch.setattr(formula_model, "ITERATIONS", 1)
+    project = workbook(book, ROWS, FORMULAS, "worst-case")
+    before = bands_of(once_linearised(project, "worst-case").rows, NOMINAL)
+    allocation = run_outputs(project, RunOptions(samples=4000)).allocation
+    assert allocation.status == "infeasible"
+    (d_low, d_high), (a_low, a_high) = (brute_range(FUNCTIONS[n], before) for n in FORMULAS)
+    assert allocation.message == (
+        "least-cost allocation (worst-case) of the formula outputs cannot be verified: after 1 "
+        f"joint linear allocation, distance's formula still reaches a true worst case of "
+        f"[{d_low:.6g}, {d_high:.6g}] mm against its window [-0.2, 0.2] ({d_high - 0.2:.6g} mm "
+        f"above its upper limit); area's formula still reaches a true worst case of "
+        f"[{a_low:.6g}, {a_high:.6g}] mm against its window [0.38, 0.58] ({a_high - 0.58:.6g} mm "
+        "above its upper limit); the limit of 1 joint allocation is reached: the formulas curve "
+        "too much over these bands for a linear allocation to reach the windows; narrow the "
+        "envelopes (or Min width) of the rows with the largest curvature, or widen the windows.")
+    assert [o.binds for o in allocation.outputs] == [True, True]

@@ -260,7 +260,7 @@ def allocate_outputs(stack: Stack, outputs: Sequence[Output], *, method: str, cr
         point = _centres(bands)  # the workbook's rows again, the formulas linearised there
         current = [_linearised(o, rows, point) for o in outputs]
     else:
-        stop = f"{ITERATIONS} joint allocations is the limit"
+        stop = f"the limit of {_times(ITERATIONS, 'joint allocation')} is reached"
     said = "; ".join(_miss(o, f, criterion, zk) for o, f, zk, miss
                      in zip(outputs, found, z, misses) if miss)
     again = (", the formulas re-linearised at the allocated bands' centres between them"
