@@ -26,6 +26,12 @@ per output): the pin in a bore above, its smallest radial clearance (near side,
 (D - d) / 2 - e, the Model sheet's B7) and its largest gap (far side, (D - d) / 2 + e, a
 formula typed in the Outputs sheet), the same rows: the near gap fails by interference, the
 far one by too much play, and the joint Monte Carlo evaluates both formulas on the same draw.
+
+RV-40E-121-stages.xlsx: the RV sample's rows with an Outputs sheet of three outputs, each a
+Stage (README "Several outputs"): stage 1 (the involute gears) alone, stage 2 (the
+cycloid-pin mesh, its modification backlash 0.1095 arcmin its constant) alone and the total
+lost motion, each its own window; no allocation (the joint allocation is linear), the
+profile optimiser and the stagger design left to a single-output run.
 """
 from __future__ import annotations
 
@@ -38,7 +44,8 @@ sys.path.insert(0, str(HERE.parent))
 from tolalloc import rv  # noqa: E402
 from tolalloc import formula_example  # noqa: E402
 from tolalloc.schema import (CONTRIBUTORS_SHEET, OUTPUT_FORMULA_HEADER,  # noqa: E402
-                             OUTPUT_SENSITIVITY_HEADER, OUTPUTS_HEADERS, OUTPUTS_SHEET)
+                             OUTPUT_SENSITIVITY_HEADER, OUTPUT_STAGE_HEADER, OUTPUTS_HEADERS,
+                             OUTPUTS_SHEET)
 from tolalloc.template import build_formula_example, build_workbook  # noqa: E402
 from tolalloc.xlsxio import save_workbook  # noqa: E402
 
@@ -184,6 +191,29 @@ def pin_gaps_workbook():
     return workbook, cached
 
 
+#: the RV sample's settings for its stage outputs: no allocation, optimiser or stagger design
+RV_STAGES_SETTINGS = {**{k: v for k, v in RV_SETTINGS.items()
+                         if k not in ("method", "criterion", "optimise_profile", "profile_target",
+                                      "min_modification_backlash", "stagger_fraction",
+                                      "max_preload")},
+                      "lower_limit": None, "upper_limit": None, "method": "none"}
+#: (name, lower, upper, Stage) [arcmin]: stage 1's worst case is about [-0.037, 0.118] (its
+#: root term can take it below 0), stage 2's [-1.25, 1.28] around its 0.1095 modification
+#: backlash, the total the RV sample's own window
+RV_STAGE_OUTPUTS = (("stage 1", 0.0, 0.12, 1), ("stage 2", -0.6, 0.7, 2),
+                    ("lost motion", 0.0, 1.0, "total"))
+
+
+def rv_stages_workbook():
+    """The RV sample's rows with an Outputs sheet of a stage a row (schema.OUTPUT_STAGE_HEADER)."""
+    wb = build_workbook("rv-reducer", RV_STAGES_SETTINGS, rv_rows())
+    outputs = wb.create_sheet(OUTPUTS_SHEET)
+    outputs.append(list(OUTPUTS_HEADERS) + [OUTPUT_STAGE_HEADER])
+    for name, lower, upper, stage in RV_STAGE_OUTPUTS:
+        outputs.append([name, lower, upper, None, "arcmin", stage])
+    return wb
+
+
 def main() -> None:
     # not marked as tolalloc output: users fill these in, and a run must never replace them
     save_workbook(build_workbook("rv-reducer", RV_SETTINGS, rv_rows()), HERE / "RV-40E-121.xlsx",
@@ -197,9 +227,10 @@ def main() -> None:
     workbook, cached = pin_gaps_workbook()
     save_workbook(workbook, HERE / "pin-in-bore-two-gaps.xlsx", cached_values=cached,
                   mark_as_output=False)
+    save_workbook(rv_stages_workbook(), HERE / "RV-40E-121-stages.xlsx", mark_as_output=False)
     print("wrote", HERE / "RV-40E-121.xlsx", HERE / "motor-assembly-gap.xlsx",
-          HERE / "pin-in-bore.xlsx", HERE / "gearbox-end-play-and-seal-gap.xlsx", "and",
-          HERE / "pin-in-bore-two-gaps.xlsx")
+          HERE / "pin-in-bore.xlsx", HERE / "gearbox-end-play-and-seal-gap.xlsx",
+          HERE / "pin-in-bore-two-gaps.xlsx", "and", HERE / "RV-40E-121-stages.xlsx")
 
 
 if __name__ == "__main__":

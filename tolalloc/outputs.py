@@ -12,6 +12,11 @@ The joint yield P(L_k <= Y_k <= U_k for every k):
   (the rows sampled once by :class:`tolalloc.distributions.RowSampler`, its Gaussian copula
   for correlated rows), with its confidence interval (:data:`tolalloc.intervals.INTERVALS`)
   and each output's own failure count, so that the output that fails most often is named.
+* RV outputs (``Output.stage``): each output one stage of the rv-reducer model's staged
+  stack, or its total; the joint Monte Carlo evaluates every stage and the total on the same
+  draw, each output as :func:`tolalloc.stack.stage_stack` of its stage, the one stack its
+  own single-output run is (tolalloc.project.output_project), stage 1's root term included.
+  No exact joint yield: the root term is not linear.
 * :func:`joint_yield_normal`: exact when every row is normal: Y is multivariate normal with
   mean offset + A mu and covariance A D R D A^T (D = diag(sigma_j), R the rows' correlation),
   and the yield is its probability over the window box, ``scipy.stats.multivariate_normal.cdf``
@@ -36,7 +41,8 @@ import numpy as np
 from .distributions import RowSampler, contributor_sampling, normal_cdf
 from .errors import InputError, TimeLimitError
 from .intervals import INTERVALS
-from .stack import Stack, row_directions, row_moments, unknown_shift_rows
+from .stack import (Stack, row_directions, row_moments, stage_rows, stage_stack,
+                    unknown_shift_rows)
 
 #: samples per block of the joint Monte Carlo, at most; and its most values (rows x samples)
 #: a block, so that the float64 block stays at 32 MB whatever the rows
@@ -61,6 +67,10 @@ class Output:
     formula : a formula model's output (tolalloc.formula.CompiledFormula), None for a linear
         one; then ``sensitivities`` and ``offset`` are its linearisation at the nominal and
         the joint Monte Carlo evaluates the formula itself
+    stage : an rv-reducer output: the shared staged stack's stage it is ('stage1', ...) or
+        'total'; ``sensitivities`` are then that stage's rows' linear ones (0 elsewhere, the
+        root term's rows too) and ``offset`` its base, and the joint Monte Carlo evaluates
+        the stage itself (:func:`tolalloc.stack.stage_stack`)
     """
 
     name: str
@@ -71,21 +81,31 @@ class Output:
     yield_target: float = 0.9973
     unit: str = "mm"
     formula: object = None
+    stage: str | None = None
 
 
 def check_linear(stack: Stack, outputs: Sequence[Output], formulas: bool = False) -> None:
     """InputError unless the shared stack is linear (no root term, no formula, no stages) and
     every output has one sensitivity per row and a window; with ``formulas`` the outputs may
-    be formula outputs (every one of them a formula, the stack a formula model's)."""
+    be formula outputs (every one of them a formula, the stack a formula model's) or RV
+    outputs (every one of them a stage of the staged stack or its total)."""
     problems = []
     with_formula = [o.formula is not None for o in outputs]
+    with_stage = [o.stage is not None for o in outputs]
     formula_outputs = formulas and stack.function is not None and all(with_formula)
-    if not formula_outputs and (stack.root_rows.size or stack.function is not None
-                                or stack.has_stages or any(with_formula)):
+    stage_outputs = (formulas and stack.has_stages and stack.function is None
+                     and all(with_stage) and not any(with_formula))
+    if not (formula_outputs or stage_outputs) and (
+            stack.root_rows.size or stack.function is not None or stack.has_stages
+            or any(with_formula) or any(with_stage)):
         problems.append("several outputs need a linear stack (sensitivities per row, no stages, "
                         "no root term, no formula model)" + (
                             "" if formulas else "; the exact joint yield is of linear outputs, "
-                            "formula outputs have the Monte Carlo joint yield"))
+                            "formula and rv-reducer outputs have the Monte Carlo joint yield"))
+    if stage_outputs:
+        problems += [f"output {o.name}: no stage {o.stage} in the stack (stages "
+                     f"{', '.join(stack.stages)} and total)" for o in outputs
+                     if o.stage != "total" and o.stage not in stack.stages]
     if not outputs:
         problems.append("no output given")
     names = [o.name.casefold() for o in outputs]
@@ -111,7 +131,11 @@ def output_stack(stack: Stack, output: Output) -> Stack:
 
 
 def shared_directions(stack: Stack, outputs: Sequence[Output]) -> np.ndarray:
-    """Each row's mean-shift side for the joint numbers: that of the first output using it."""
+    """Each row's mean-shift side for the joint numbers: that of the first output using it
+    (RV outputs: the staged stack's own, which each stage's stack shares: a row is in one
+    stage, and its side depends on it alone)."""
+    if all(o.stage is not None for o in outputs) and stack.has_stages:
+        return row_directions(stack)
     direction = np.ones(len(stack.contributors))
     decided = np.zeros(len(stack.contributors), dtype=bool)
     for o in outputs:
@@ -177,9 +201,12 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
     """The Monte Carlo joint yield over the shared rows (module docstring); past ``deadline``
     (time.time()) it stops between blocks with TimeLimitError. Formula outputs are each
     evaluated on the same draw of the rows' values (nominal + deviation); a draw where a
-    formula has no value counts outside that output's window."""
+    formula has no value counts outside that output's window. RV outputs are each evaluated
+    as the stack of their stage (tolalloc.stack.stage_stack) on the same draw."""
     check_linear(stack, outputs, formulas=True)
     formulas = [o.formula for o in outputs if o.formula is not None]
+    stages = [(stage_rows(stack, o.stage), stage_stack(stack, o.stage))
+              for o in outputs if o.stage is not None]
     direction = shared_directions(stack, outputs)
     plans = [contributor_sampling(c, d) for c, d in zip(stack.contributors, direction)]
     sampler = RowSampler(plans, correlation=stack.correlation)
@@ -201,12 +228,13 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
         size = min(block_size, samples - done)
         block = raw if size == block_size else np.empty((sampler.rows, size), dtype=np.float32)
         sampler.fill(generator, block)
-        if formulas:
+        if formulas or stages:
             x = np.empty((sampler.rows, size))
             x[sampler.order] = (sampler.intercepts[:, None] + sampler.slopes[:, None] * block
                                 + stack.nominal_vector()[sampler.order, None])
             with np.errstate(all="ignore"):
-                values = np.array([f.evaluate_columns(x) for f in formulas])
+                values = (np.array([f.evaluate_columns(x) for f in formulas]) if formulas else
+                          np.array([part.evaluate(x[rows].T)["total"] for rows, part in stages]))
         else:
             values = coefficients @ block.astype(float) + constants[:, None]
         inside = (values >= lower) & (values <= upper)

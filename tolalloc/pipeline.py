@@ -244,7 +244,7 @@ def run(project: Project, options: RunOptions | None = None) -> RunResult:
     warnings = list(project.warnings)
     errors = []
     first_contact = None
-    if settings.is_rv:
+    if settings.is_rv and project.stage in (None, "stage2"):  # not of stage 1 or 3 alone
         first_contact, errors, notes = _stage2_warnings(project, stacks[side], finals[side])
         warnings += notes
     shift_sides = None
@@ -313,6 +313,13 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     warnings = []
     allocation = None
     final = stack
+    if settings.is_rv and settings.method != "none":
+        raise InputError([f"{settings.cells.get('method', 'Settings method')}: the outputs of an "
+                          f"rv-reducer model are not allocated jointly (the joint allocation is "
+                          f"linear, and stage 1's root term is not); set method to none to "
+                          f"judge the stages and the total, or allocate the total alone: a "
+                          f"workbook without the {OUTPUTS_SHEET} sheet, its window in the "
+                          "Settings"])
     if settings.method not in ("none",) + JOINT_METHODS:
         raise InputError([f"{settings.cells.get('method', 'Settings method')}: several outputs "
                           f"are allocated by one of {', '.join(JOINT_METHODS)} (one allocation "
@@ -373,8 +380,11 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     joint = joint_yield(final, outputs, samples=samples, seed=seed,
                         deadline=limit if options.deadline is None else min(limit, options.deadline))
     exact = None
-    if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula:
+    if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula \
+            and not settings.is_rv:
         exact = joint_yield_normal(final, outputs)
+    if settings.is_rv:
+        warnings += _rv_joint_warnings(settings)
     if settings.is_formula:
         warnings.append("The joint yield of the formula outputs is a Monte Carlo: every "
                         "output's formula evaluated on the same draw of the shared rows (no "
@@ -391,6 +401,20 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                         f"({settings.criterion}); the joint yield is of the allocated bands.")
     return OutputsRunResult(project, results, final, joint, exact, allocation,
                             tuple(map(warning, warnings)))
+
+
+def _rv_joint_warnings(settings) -> list[str]:
+    """What the joint yield of RV outputs is, and what it leaves out."""
+    found = ["The joint yield of the rv-reducer outputs is a Monte Carlo: every stage and the "
+             "total evaluated on the same draw of the rows, stage 1's root term included (no "
+             "exact joint yield: the root term is not linear)."]
+    if settings.stagger_angle > 0:
+        found.append(f"stagger_angle {settings.stagger_angle:g} arcmin: the joint yield is of "
+                     "the unstaggered stages and total (the joint Monte Carlo does not model "
+                     "the staggered assembly or max_preload), while the output of Stage total "
+                     "is judged on its own staggered Monte Carlo; compare the two, or set "
+                     "stagger_angle to 0 for the joint numbers.")
+    return found
 
 
 def _linearised_misses(criterion: str, specs, results) -> list[str]:
@@ -492,7 +516,7 @@ def _stage2_warnings(project: Project, stack: Stack, final: Stack):
     s = math.sqrt(1.0 - k1 * k1)
     phi0 = math.degrees(math.acos(k1))
     errors, notes = [], []
-    nominal = stack.base.get("stage2", 0.0)
+    nominal = float(rv.modification_backlash(geometry, d_rrp, d_rp))  # stage 2's base
     region = str(rv.first_contact_region(geometry, d_rrp, d_rp))
     if region == "interference":
         errors.append(f"the nominal design interferes: with {pair} the cycloid tip "

@@ -11,8 +11,9 @@ from .correlation import CorrelationPair, correlation_matrix
 from .errors import InputError
 from .outputs import Output
 from .schema import (CONTRIBUTORS_SHEET, CORRELATION_SHEET, GROUP_HEADER, OUTPUT_FORMULA_HEADER,
-                     OUTPUT_SENSITIVITY_HEADER, OUTPUTS_SHEET)
-from .stack import Contributor, Stack
+                     OUTPUT_SENSITIVITY_HEADER, OUTPUT_STAGE_HEADER, OUTPUT_STAGE_TOTAL,
+                     OUTPUTS_SHEET)
+from .stack import Contributor, Stack, stage_rows, stage_stack
 
 RV_STAGE_KEYS = ("stage1", "stage2", "stage3")
 
@@ -89,6 +90,9 @@ class OutputSpec:
     formula : the formula model's output compiled (tolalloc.formula.CompiledFormula; its
         ``Formula`` cell), None for the linear model; its sensitivities are then its gradient
         at the nominal
+    stage : the rv-reducer model's output: the stage it is (RV_STAGE_KEYS) or 'total' (its
+        ``Stage`` cell); None for the other models. Its sensitivities are the model's
+        (:func:`shared_outputs`), none from the sheet
     """
 
     name: str
@@ -99,6 +103,7 @@ class OutputSpec:
     sensitivities: tuple[float, ...]
     cells: dict[str, str] = field(default_factory=dict, compare=False)
     formula: object = field(default=None, compare=False)
+    stage: str | None = None
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,9 @@ class Project:
     correlations: tuple[CorrelationPair, ...] = ()
     #: the Outputs sheet's outputs; empty: one output, the Settings' window
     outputs: tuple[OutputSpec, ...] = ()
+    #: one RV output's project (:func:`output_project`): the stage (RV_STAGE_KEYS) whose stack
+    #: alone it is (tolalloc.stack.stage_stack); None: the whole reducer
+    stage: str | None = None
 
     def geometry(self) -> rv.RVGeometry:
         """The RV geometry, derived and checked (raises GeometryError with cells)."""
@@ -153,7 +161,13 @@ def build_stack(project: Project) -> Stack:
 
     Refused, with the reason: correlations in a formula model (its statistics are taken for
     independent rows) and on a row of the RV model's stage-1 root term (whose exact mean
-    and variance assume independent rows)."""
+    and variance assume independent rows). One RV stage's project (``project.stage``) is
+    that stage's stack alone (tolalloc.stack.stage_stack)."""
+    stack = _correlated_stack(project)
+    return stack if project.stage is None else stage_stack(stack, project.stage)
+
+
+def _correlated_stack(project: Project) -> Stack:
     import dataclasses
 
     stack = model_stack(project)
@@ -247,7 +261,12 @@ def stage2_error_ranges(stack: Stack) -> dict[str, tuple[float, float]]:
 def output_project(project: Project, spec: OutputSpec) -> Project:
     """The single-output project of one output: the Settings' window, yield target and unit
     replaced by the output's, every row's Sensitivity by its ``Sensitivity[NAME]``, so that
-    each output is exactly the workbook the engineer would have written for it alone."""
+    each output is exactly the workbook the engineer would have written for it alone.
+
+    An RV output: 'total' is the workbook itself with the output's window; a stage is that
+    stage's stack alone (``Project.stage``), run without what belongs to the assembled
+    reducer (the staggered assembly of stagger_angle, max_preload and stagger_fraction, and
+    the profile optimiser), each said in its warnings (:func:`stage_output_notes`)."""
     import dataclasses
 
     settings = dataclasses.replace(project.settings, lower_limit=spec.lower_limit,
@@ -255,25 +274,61 @@ def output_project(project: Project, spec: OutputSpec) -> Project:
                                    output_unit=spec.unit)
     if spec.formula is not None:  # a formula model: the output's own formula
         return dataclasses.replace(project, settings=settings, formula=spec.formula, outputs=())
+    if spec.stage == "total":
+        return dataclasses.replace(project, settings=settings, outputs=())
+    if spec.stage is not None:
+        settings = dataclasses.replace(settings, stagger_angle=0.0, max_preload=None,
+                                       stagger_fraction=None, optimise_profile=False)
+        return dataclasses.replace(project, settings=settings, outputs=(), stage=spec.stage,
+                                   warnings=project.warnings + tuple(
+                                       stage_output_notes(project, spec)))
     rows = tuple(dataclasses.replace(c, sensitivity=float(a))
                  for c, a in zip(project.contributors, spec.sensitivities))
     return dataclasses.replace(project, settings=settings, contributors=rows, outputs=())
+
+
+def stage_output_notes(project: Project, spec: OutputSpec) -> list[str]:
+    """What one RV stage output leaves out: the other stages' rows, and the Settings that
+    belong to the assembled reducer (:func:`output_project`)."""
+    settings = project.settings
+    number = spec.stage.removeprefix("stage")
+    inside = sum(1 for c in project.contributors if c.stage == number)
+    notes = [f"the output '{spec.name}' is stage {number} of the reducer alone: its {inside} "
+             f"row{'s' if inside != 1 else ''}; the other stages' "
+             f"{len(project.contributors) - inside} rows do not enter it"]
+    left = [key for key, on in (("stagger_angle", settings.stagger_angle > 0),
+                                ("max_preload", settings.max_preload is not None),
+                                ("stagger_fraction", settings.stagger_fraction is not None))
+            if on]
+    if left:
+        notes.append(f"the output '{spec.name}' is unstaggered: {', '.join(left)} (the staggered "
+                     "assembly of the two cycloid wheels) belong to the assembled reducer, "
+                     f"its output of Stage {OUTPUT_STAGE_TOTAL}")
+    if settings.optimise_profile:
+        notes.append(f"the output '{spec.name}' runs without the profile optimiser "
+                     "(optimise_profile): it designs the whole reducer's modification, and is "
+                     f"run for its output of Stage {OUTPUT_STAGE_TOTAL}")
+    return notes
 
 
 def shared_outputs(project: Project) -> tuple[Stack, tuple[Output, ...]]:
     """The shared stack (the rows, their bands and correlations; tolalloc.outputs) and the
     outputs of a project with an Outputs sheet. A formula model's output is its formula,
     with its gradient at the nominal as its sensitivities (tolalloc.nonlinear.linear_stack).
-    InputError for the rv-reducer model."""
+    An rv-reducer model's output is a stage of the model's own stack or its total
+    (``Output.stage``): its sensitivities are the model's over that stage's rows (0
+    elsewhere), its offset the stage's base."""
     if not project.outputs:
         raise InputError([f"{OUTPUTS_SHEET}: no outputs; a workbook without an {OUTPUTS_SHEET} "
                           "sheet is one output (the Settings' window)"])
+    if project.settings.is_rv:
+        return _rv_outputs(project)
     if project.settings.model not in ("linear", "formula"):
         raise InputError([f"{OUTPUTS_SHEET}: several outputs are read for the linear model (a "
-                          f"{OUTPUT_SENSITIVITY_HEADER.format(name='NAME')} column per output) "
-                          f"and the formula model (a {OUTPUT_FORMULA_HEADER} per output); "
-                          f"this workbook's model is {project.settings.model}: remove the "
-                          f"{OUTPUTS_SHEET} sheet or use model linear"])
+                          f"{OUTPUT_SENSITIVITY_HEADER.format(name='NAME')} column per output), "
+                          f"the formula model (a {OUTPUT_FORMULA_HEADER} per output) and the "
+                          f"rv-reducer model (a {OUTPUT_STAGE_HEADER} per output); this "
+                          f"workbook's model is {project.settings.model}"])
     if any((spec.formula is None) == project.settings.is_formula for spec in project.outputs):
         raise InputError([f"{OUTPUTS_SHEET}: a formula model needs a compiled formula for "
                           "every output, a linear model none"])
@@ -289,4 +344,24 @@ def shared_outputs(project: Project) -> tuple[Stack, tuple[Output, ...]]:
         outputs.append(Output(spec.name, linear.sensitivities, linear.base["total"],
                               spec.lower_limit, spec.upper_limit, spec.yield_target, spec.unit,
                               spec.formula))
+    return stack, tuple(outputs)
+
+
+def _rv_outputs(project: Project) -> tuple[Stack, tuple[Output, ...]]:
+    """shared_outputs of the rv-reducer model: the workbook's own stack, one output a stage."""
+    missing = [spec.name for spec in project.outputs if spec.stage is None]
+    if missing:
+        raise InputError([f"{OUTPUTS_SHEET}: the rv-reducer model's outputs need a "
+                          f"{OUTPUT_STAGE_HEADER} each; {', '.join(missing)} "
+                          f"{'have' if len(missing) > 1 else 'has'} none"])
+    stack = build_stack(project)
+    outputs = []
+    for spec in project.outputs:
+        rows = stage_rows(stack, spec.stage)
+        sensitivities = np.zeros(len(stack.contributors))
+        sensitivities[rows] = stack.sensitivities[rows]
+        offset = (sum(stack.base.values()) if spec.stage == "total"
+                  else stack.base.get(spec.stage, 0.0))
+        outputs.append(Output(spec.name, sensitivities, float(offset), spec.lower_limit,
+                              spec.upper_limit, spec.yield_target, spec.unit, stage=spec.stage))
     return stack, tuple(outputs)

@@ -34,6 +34,12 @@ OUTPUTS_HEADERS = ("Name", "Lower limit", "Upper limit", "Yield target", "Unit")
 #: the Outputs column of a formula model's outputs: each output's formula over the contributor
 #: IDs (as output_formula), the cell that holds it (as output_cell), or a formula typed in it
 OUTPUT_FORMULA_HEADER = "Formula"
+#: the Outputs column of an rv-reducer model's outputs: which stage of the reducer each output
+#: is (RV_STAGES, a number as the Contributors' Stage is written) or its whole lost motion
+#: (OUTPUT_STAGE_TOTAL); its other spellings (normalised) in OUTPUT_STAGE_ALIASES
+OUTPUT_STAGE_HEADER = "Stage"
+OUTPUT_STAGE_ALIASES = ("stage_no", "stage_number", "rv_stage")
+OUTPUT_STAGE_TOTAL = "total"
 #: the Contributors header of output NAME's sensitivities
 OUTPUT_SENSITIVITY_HEADER = "Sensitivity[{name}]"
 _OUTPUT_SENSITIVITY = re.compile(r"\s*sensitivity\s*\[\s*(.*?)\s*\]\s*$", re.IGNORECASE | re.DOTALL)
@@ -105,6 +111,12 @@ CRITERIA = ("worst-case", "statistical")
 YIELD_METHODS = ("monte-carlo", "exact", "both")
 COST_MODELS = ("reciprocal-power", "exponential")
 RV_STAGES = ("1", "2", "3")
+
+
+def rv_stage(text: object) -> str:
+    """An RV Stage cell's text as RV_STAGES writes it: 2, 2.0, 'stage 2', 'Stage2' -> '2'
+    (any other text lowered and stripped, for the caller to refuse)."""
+    return str(text).lower().replace("stage", "").strip().removesuffix(".0")
 YES_NO = ("yes", "no")
 UNITS = ("mm", "um", "in", "mil")
 

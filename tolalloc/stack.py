@@ -214,6 +214,37 @@ class Stack:
         return result
 
 
+def stage_rows(stack: Stack, stage: str) -> np.ndarray:
+    """Indices of the rows of one stage of ``stack`` ('total': every row)."""
+    if stage == "total":
+        return np.arange(len(stack.contributors))
+    if stage not in stack.stages:
+        raise ValueError(f"no stage {stage!r} in a stack of stages {list(stack.stages)}")
+    return np.array([j for j, s in enumerate(stack.row_stages) if s == stage], dtype=int)
+
+
+def stage_stack(stack: Stack, stage: str) -> Stack:
+    """One stage of a staged stack as a stack of its own (one output of an RV Outputs sheet,
+    tolalloc.outputs): that stage's rows only (the other stages' rows do not enter it), its
+    base as the constant and the root term where it is that stage's; its 'total' is the
+    stage's value, ``stack.evaluate(x)[stage]``. 'total' is the stack itself."""
+    if stage == "total":
+        return stack
+    if stack.function is not None:
+        raise ValueError("a formula model's stack has no stages")
+    rows = stage_rows(stack, stage)
+    root = stack.root_stage == stage and stack.root_rows.size > 0
+    correlation = (None if stack.correlation is None
+                   else stack.correlation[np.ix_(rows, rows)])
+    return Stack(tuple(stack.contributors[j] for j in rows),
+                 np.asarray(stack.sensitivities, dtype=float)[rows], ("total",) * rows.size,
+                 ("total",), {"total": float(stack.base.get(stage, 0.0))}, stack.unit,
+                 root_weights=stack.root_weights[rows] if root else None,
+                 root_scale=stack.root_scale if root else 0.0,
+                 root_stage="total" if root else "", shift_side=stack.shift_side,
+                 correlation=correlation)
+
+
 @dataclass(frozen=True)
 class RowStatistics:
     """What the stack statistics say about one contributor.

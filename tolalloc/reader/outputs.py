@@ -1,16 +1,18 @@
 """Several outputs (tolalloc.outputs): the Outputs sheet, one output a row, and each output's
 ``Sensitivity[NAME]`` column of the contributors table (found by tolalloc.layout.find_table
-with the sheet's names)."""
+with the sheet's names), a formula model's Formula or an rv-reducer model's Stage column."""
 from __future__ import annotations
 
 import dataclasses
 import math
 
 from ..iotools import Sheet
+from ..iotools.cells import split_reference
 from ..layout import Table
 from ..project import OutputSpec
-from ..schema import (OUTPUT_FORMULA_HEADER, OUTPUT_SENSITIVITY_HEADER, OUTPUTS_HEADERS,
-                      OUTPUTS_SHEET, normalise)
+from ..schema import (OUTPUT_FORMULA_HEADER, OUTPUT_SENSITIVITY_HEADER, OUTPUT_STAGE_ALIASES,
+                      OUTPUT_STAGE_HEADER, OUTPUT_STAGE_TOTAL, OUTPUTS_HEADERS, OUTPUTS_SHEET,
+                      RV_STAGES, normalise, rv_stage)
 from ..units import LENGTH_UNITS
 from .cells import ReadContext, bad_value, clean_id, describe, formula_problem, read_number
 from .cells import short_list
@@ -25,11 +27,14 @@ def read_outputs(sheet: Sheet, ctx: ReadContext, yield_target: float | None,
     A blank limit is an open side, said in the notes; a blank yield target or unit is
     ``yield_target`` / ``output_unit`` (None: filled in from the Settings by the caller).
     A formula model's Formula column (OUTPUT_FORMULA_HEADER) is kept as its cell,
-    ``cells['formula']``, compiled by the workbook reader."""
-    wanted = {normalise(h): h for h in OUTPUTS_HEADERS + (OUTPUT_FORMULA_HEADER,)}
+    ``cells['formula']``, compiled by the workbook reader; an rv-reducer model's Stage column
+    (OUTPUT_STAGE_HEADER) as ``cells['stage']``, read by :func:`output_stages`."""
+    wanted = {normalise(h): normalise(h)
+              for h in OUTPUTS_HEADERS + (OUTPUT_FORMULA_HEADER, OUTPUT_STAGE_HEADER)}
+    wanted.update((alias, normalise(OUTPUT_STAGE_HEADER)) for alias in OUTPUT_STAGE_ALIASES)
     header_row = columns = None
     for r in sheet.row_numbers()[:20]:
-        found = {normalise(c.text): c.column for c in sheet.rows[r].values()
+        found = {wanted[normalise(c.text)]: c.column for c in sheet.rows[r].values()
                  if not c.blank and normalise(c.text) in wanted}
         if {"name", "lower_limit", "upper_limit"} <= found.keys():
             header_row, columns = r, found
@@ -37,8 +42,8 @@ def read_outputs(sheet: Sheet, ctx: ReadContext, yield_target: float | None,
     if header_row is None:
         ctx.add(sheet.title, "no header row found; expected a row with "
                 + ", ".join(OUTPUTS_HEADERS) + " (Yield target and Unit may be left out; a "
-                f"formula model adds {OUTPUT_FORMULA_HEADER}), or "
-                "delete the sheet")
+                f"formula model adds {OUTPUT_FORMULA_HEADER}, an rv-reducer model "
+                f"{OUTPUT_STAGE_HEADER}), or delete the sheet")
         return []
     specs, first = [], {}
     for r in sheet.row_numbers():
@@ -127,3 +132,57 @@ def output_sensitivities(table: Table, specs: list[OutputSpec], contributors,
                      f"{'do' if len(blank) > 1 else 'does'} not enter '{spec.name}'")
         filled.append(dataclasses.replace(spec, sensitivities=tuple(values)))
     return tuple(filled)
+
+
+#: an rv-reducer output's Stage, in a message
+STAGE_CHOICES = (f"{', '.join(RV_STAGES[:-1])} or {RV_STAGES[-1]} (a stage of the reducer alone) "
+                 f"or {OUTPUT_STAGE_TOTAL} (its whole lost motion)")
+
+
+def output_stages(sheet: Sheet, specs: list[OutputSpec], ctx: ReadContext) -> tuple[OutputSpec, ...]:
+    """The rv-reducer model's outputs: each its Stage (``OutputSpec.stage``, 'stage1' ...
+    or 'total'; written 2, 2.0, 'stage 2' as the Contributors' Stage, schema.rv_stage); a
+    blank or unknown Stage is a problem at its cell, so is a Unit other than arcmin (the
+    model's output unit)."""
+    filled = []
+    for spec in specs:
+        ref = spec.cells.get("stage")
+        if ref is None:
+            ctx.add(spec.cells.get("name", sheet.title), f"the output '{spec.name}' of an "
+                    f"rv-reducer model needs a Stage: add a {OUTPUT_STAGE_HEADER} column to "
+                    f"{sheet.title} with each output's stage, {STAGE_CHOICES}")
+            continue
+        cell = sheet.cell(*split_reference(ref.split("!")[-1]))
+        if formula_problem(cell, ctx) or bad_value(cell, ctx, f"a stage, {STAGE_CHOICES}"):
+            continue
+        text = rv_stage(cell.text)
+        if text not in RV_STAGES + (OUTPUT_STAGE_TOTAL,):
+            ctx.add(cell.ref, f"the output '{spec.name}' needs a Stage, {STAGE_CHOICES} (got "
+                    f"{describe(cell.value) if not cell.blank else 'nothing'})")
+            continue
+        unit_ref = spec.cells.get("unit")
+        if spec.unit.casefold() != "arcmin":
+            ctx.add(unit_ref or spec.cells.get("name", sheet.title),
+                    f"the output '{spec.name}' is in {spec.unit}, and the rv-reducer model's "
+                    "outputs are in arcmin (lost motion of the output shaft): write arcmin or "
+                    "clear the cell")
+            continue
+        ctx.note(cell.ref, f"the output '{spec.name}' is "
+                 + ("the reducer's total lost motion" if text == OUTPUT_STAGE_TOTAL
+                    else f"stage {text} of the reducer alone"))
+        filled.append(dataclasses.replace(
+            spec, unit="arcmin",
+            stage=OUTPUT_STAGE_TOTAL if text == OUTPUT_STAGE_TOTAL else f"stage{text}"))
+    return tuple(filled)
+
+
+def unused_column(sheet: Sheet, specs: list[OutputSpec], key: str, header: str, wanted: str,
+                  model: str, ctx: ReadContext) -> None:
+    """A problem for each filled cell of the Outputs column ``key`` (its ``header``) that only
+    the ``wanted`` model reads, in a workbook of ``model``."""
+    for spec in specs:
+        ref = spec.cells.get(key)
+        cell = None if ref is None else sheet.cell(*split_reference(ref.split("!")[-1]))
+        if cell is not None and not (cell.blank and cell.formula is None):
+            ctx.add(ref, f"the {header} column is read for the {wanted} model, and this "
+                    f"workbook's model is {model}: clear the cell, or set model to {wanted}")

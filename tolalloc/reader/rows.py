@@ -9,7 +9,7 @@ import unicodedata
 from .. import gdt, rv
 from ..iotools import Cell
 from ..layout import Table
-from ..schema import COLUMNS, RV_STAGES, parse_yes_no
+from ..schema import COLUMNS, RV_STAGES, parse_yes_no, rv_stage
 from ..stack import Contributor
 from ..units import LENGTH_UNITS, length_unit
 from .bands import PERCENT, BandReader
@@ -158,7 +158,7 @@ class RowReader(BandReader):
         _check_row(fields, lambda n: self.cell(r, n), shown_unit, scale, ctx)
         stage = str(fields.get("stage") or "")
         if self.model == "rv-reducer":  # accept 2, 2.0, 'stage 2', 'Stage2'
-            stage = stage.lower().replace("stage", "").strip().removesuffix(".0")
+            stage = rv_stage(stage)
             stage = _rv_stage(name, model_id, stage, fields, self.cell(r, "stage"), id_cell, ctx)
         elif self.model == "formula" and fields.get("sensitivity") is not None:
             ctx.warnings.append(f"{self.cell(r, 'sensitivity').ref}: the Sensitivity of '{name}' "

@@ -15,12 +15,12 @@ from ..iotools.xlsx import Unreadable
 from ..layout import Table
 from ..project import Project, Settings, TableInfo
 from ..schema import (CORRELATION_HEADERS, CORRELATION_SHEET, GROUP_HEADER,
-                      OUTPUT_FORMULA_HEADER, OUTPUTS_SHEET,
+                      OUTPUT_FORMULA_HEADER, OUTPUT_STAGE_HEADER, OUTPUTS_SHEET,
                       PROFILE_TARGET_HEADERS, PROFILE_TARGET_SHEET, RHO_KEYS, SETTINGS_SHEET,
                       normalise)
 from ..units import LENGTH_UNITS, length_unit
 from .cells import ReadContext, bad_value, clean_id, formula_problem, read_number, short_list
-from .outputs import output_sensitivities, read_outputs
+from .outputs import output_sensitivities, output_stages, read_outputs, unused_column
 from .settings import ReadOptions, read_settings
 from .table import apply_hidden, locate_table, read_contributors, table_notes
 
@@ -54,8 +54,21 @@ def read_workbook(path: str | Path, options: ReadOptions | None = None) -> Proje
                 spec, yield_target=settings.yield_target if spec.yield_target is None
                 else spec.yield_target, unit=settings.output_unit if spec.unit is None
                 else spec.unit) for spec in specs]
+            sheet = book.sheet(outputs_title)
             if settings.model != "formula":
-                _formula_column_unused(book.sheet(outputs_title), specs, settings.model, ctx)
+                unused_column(sheet, specs, "formula", OUTPUT_FORMULA_HEADER, "formula",
+                              settings.model, ctx)
+            if settings.model != "rv-reducer":
+                unused_column(sheet, specs, "stage", OUTPUT_STAGE_HEADER, "rv-reducer",
+                              settings.model, ctx)
+            if settings.model == "rv-reducer":
+                for name, column in table.outputs.items():
+                    ctx.warnings.append(
+                        f"{column.header.ref}: the column {column.label} is ignored: the "
+                        f"sensitivities of the rv-reducer output '{name}' are its stage's, "
+                        "from the model and the Sensitivity column; delete the column")
+                outputs = output_stages(sheet, specs, ctx)
+            elif settings.model != "formula":
                 outputs = output_sensitivities(table, specs, contributors, ctx)
             elif contributors and not ctx.problems:
                 for name, column in table.outputs.items():
@@ -63,8 +76,8 @@ def read_workbook(path: str | Path, options: ReadOptions | None = None) -> Proje
                         f"{column.header.ref}: the column {column.label} is ignored: the "
                         f"sensitivities of the formula output '{name}' are its formula's "
                         "gradient at the nominal; delete the column")
-                outputs = _compile_outputs(book, book.sheet(outputs_title), specs, table,
-                                           contributors, sheet_unit, ctx)
+                outputs = _compile_outputs(book, sheet, specs, table, contributors, sheet_unit,
+                                           ctx)
         if settings is not None and settings.joint_yield_target is not None and not specs:
             ctx.warnings.append(f"{settings.cells.get('joint_yield_target', 'Settings')}: "
                                 "joint_yield_target is ignored: it is the yield several outputs "
@@ -326,17 +339,6 @@ def _compile_outputs(book: Book, sheet: Sheet, specs, table: Table, contributors
     if resolver is not None:
         _formula_reads_left_out(table, resolver.read, ctx)
     return tuple(filled)
-
-
-def _formula_column_unused(sheet: Sheet, specs, model: str, ctx: ReadContext) -> None:
-    """A problem for a Formula cell filled in a workbook whose model is not formula."""
-    for spec in specs:
-        ref = spec.cells.get("formula")
-        cell = None if ref is None else sheet.cell(*split_reference(ref.split("!")[-1]))
-        if cell is not None and not (cell.blank and cell.formula is None):
-            ctx.add(ref, f"the {OUTPUT_FORMULA_HEADER} column is read for the formula model, "
-                    f"and this workbook's model is {model}: clear the cell, or set model to "
-                    "formula")
 
 
 def _formula_reads_left_out(table: Table, read: set, ctx: ReadContext) -> None:
