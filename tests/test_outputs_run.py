@@ -136,12 +136,16 @@ def test_joint_allocation_feeds_every_output(book):
     assert all(r["allocated_status"] is None for r in rollup(plain))
 
 
-def test_outputs_need_the_linear_model(book):
+def test_rv_outputs_need_a_stage_each(book):
+    # a project built in code (the reader refuses it at each output's cell,
+    # tests/test_outputs_rv.py): linear outputs handed to the rv-reducer model
     project = two_output_project(book)
     project = dataclasses.replace(project, settings=dataclasses.replace(project.settings,
                                                                         model="rv-reducer"))
-    with pytest.raises(InputError, match="several outputs are read for the linear model"):
+    with pytest.raises(InputError) as caught:
         run_outputs(project, RunOptions(samples=1000))
+    assert caught.value.problems == ["Outputs: the rv-reducer model's outputs need a Stage each; "
+                                     "end play, seal gap have none"]
 
 
 def test_the_document_and_summary_roll_the_outputs_up(book):

@@ -91,7 +91,8 @@ def test_reader_takes_a_stage_per_output(book):
         ("gears", "stage1", "arcmin"), ("mesh", "stage2", "arcmin"),
         ("bearing", "stage3", "arcmin"), ("lost motion", "total", "arcmin")]
     assert "Outputs!F3: the output 'mesh' is stage 2 of the reducer alone" in project.notes
-    assert "Outputs!F5: the output 'lost motion' is the reducer's total lost motion" in project.notes
+    assert ("Outputs!F5: the output 'lost motion' is the reducer's total lost motion"
+            in project.notes)
 
 
 def test_a_stage_output_is_that_stage_alone(book):
@@ -273,3 +274,24 @@ def test_the_sample_from_the_command_line(tmp_path, capsys):
     assert len(runs["stage 1"]["contributors"]) == 6 and len(runs["stage 2"]["contributors"]) == 9
     assert len(runs["lost motion"]["contributors"]) == 16
     assert document["outputs"]["joint"]["samples"] == 20_000
+
+
+def test_a_stage_output_keeps_its_rows_correlations(book):
+    # pin_radius_error (uniform) and cycloid_pitch_error (normal) correlated 0.5 inside stage 2,
+    # a cross-stage pair besides: stage 2's variance s1^2 + s2^2 + 2 rho s1 s2, s_j = a_j sigma_j
+    path = rv_book(book)
+    import openpyxl
+
+    wb = openpyxl.load_workbook(path)
+    sheet = wb.create_sheet("Correlation")
+    for row in (["ID", "ID", "Rho"], ["pin_radius_error", "cycloid_pitch_error", 0.5],
+                ["sun_tooth_thickness", "crank_bearing_clearance", 0.3]):
+        sheet.append(row)
+    wb.save(path)
+    multi = run_outputs(read_workbook(path), RunOptions(samples=20_000))
+    _, linear, _, _, _ = geometry_model()
+    s1 = linear["pin_radius_error"] * 0.002 / math.sqrt(12)
+    s2 = linear["cycloid_pitch_error"] * 0.008 / 6
+    mesh = dict(multi.outputs)["mesh"]
+    assert mesh.evaluation.rss_sigma == pytest.approx(math.sqrt(s1 ** 2 + s2 ** 2
+                                                                + 2 * 0.5 * s1 * s2), rel=1e-12)

@@ -9,7 +9,7 @@ import math
 from ..iotools import Sheet
 from ..iotools.cells import split_reference
 from ..layout import Table
-from ..project import OutputSpec
+from ..project import RV_STAGE_KEYS, OutputSpec
 from ..schema import (OUTPUT_FORMULA_HEADER, OUTPUT_SENSITIVITY_HEADER, OUTPUT_STAGE_ALIASES,
                       OUTPUT_STAGE_HEADER, OUTPUT_STAGE_TOTAL, OUTPUTS_HEADERS, OUTPUTS_SHEET,
                       RV_STAGES, normalise, rv_stage)
@@ -139,7 +139,8 @@ STAGE_CHOICES = (f"{', '.join(RV_STAGES[:-1])} or {RV_STAGES[-1]} (a stage of th
                  f"or {OUTPUT_STAGE_TOTAL} (its whole lost motion)")
 
 
-def output_stages(sheet: Sheet, specs: list[OutputSpec], ctx: ReadContext) -> tuple[OutputSpec, ...]:
+def output_stages(sheet: Sheet, specs: list[OutputSpec],
+                  ctx: ReadContext) -> tuple[OutputSpec, ...]:
     """The rv-reducer model's outputs: each its Stage (``OutputSpec.stage``, 'stage1' ...
     or 'total'; written 2, 2.0, 'stage 2' as the Contributors' Stage, schema.rv_stage); a
     blank or unknown Stage is a problem at its cell, so is a Unit other than arcmin (the
@@ -172,7 +173,7 @@ def output_stages(sheet: Sheet, specs: list[OutputSpec], ctx: ReadContext) -> tu
                     else f"stage {text} of the reducer alone"))
         filled.append(dataclasses.replace(
             spec, unit="arcmin",
-            stage=OUTPUT_STAGE_TOTAL if text == OUTPUT_STAGE_TOTAL else f"stage{text}"))
+            stage="total" if text == OUTPUT_STAGE_TOTAL else RV_STAGE_KEYS[RV_STAGES.index(text)]))
     return tuple(filled)
 
 
