@@ -212,6 +212,12 @@ def test_problems_of_an_rv_outputs_sheet(book):
     assert caught.value.problems == [
         "Outputs!A2: the output 'gears' of an rv-reducer model needs a Stage: add a Stage column "
         f"to Outputs with each output's stage, {choices}"]
+    with pytest.raises(WorkbookError) as caught:
+        read_workbook(rv_book(book, {"bearing": (0.0, 0.1, 3)}, name="empty.xlsx",
+                              rows=[r for r in ROWS if r[1] != 3]))
+    assert caught.value.problems == [
+        "Outputs!F2: the output 'bearing' is stage 3, and no contributor is in stage 3: add its "
+        "rows, or delete the output"]
     mm = rv_book(book, {"gears": (0.0, 0.1, 1)}, name="mm.xlsx")
     import openpyxl
 

@@ -139,12 +139,12 @@ STAGE_CHOICES = (f"{', '.join(RV_STAGES[:-1])} or {RV_STAGES[-1]} (a stage of th
                  f"or {OUTPUT_STAGE_TOTAL} (its whole lost motion)")
 
 
-def output_stages(sheet: Sheet, specs: list[OutputSpec],
+def output_stages(sheet: Sheet, specs: list[OutputSpec], contributors,
                   ctx: ReadContext) -> tuple[OutputSpec, ...]:
     """The rv-reducer model's outputs: each its Stage (``OutputSpec.stage``, 'stage1' ...
     or 'total'; written 2, 2.0, 'stage 2' as the Contributors' Stage, schema.rv_stage); a
-    blank or unknown Stage is a problem at its cell, so is a Unit other than arcmin (the
-    model's output unit)."""
+    blank or unknown Stage is a problem at its cell, so are a stage no contributor is in
+    and a Unit other than arcmin (the model's output unit)."""
     filled = []
     for spec in specs:
         ref = spec.cells.get("stage")
@@ -160,6 +160,10 @@ def output_stages(sheet: Sheet, specs: list[OutputSpec],
         if text not in RV_STAGES + (OUTPUT_STAGE_TOTAL,):
             ctx.add(cell.ref, f"the output '{spec.name}' needs a Stage, {STAGE_CHOICES} (got "
                     f"{describe(cell.value) if not cell.blank else 'nothing'})")
+            continue
+        if text != OUTPUT_STAGE_TOTAL and not any(c.stage == text for c in contributors):
+            ctx.add(cell.ref, f"the output '{spec.name}' is stage {text}, and no contributor is "
+                    f"in stage {text}: add its rows, or delete the output")
             continue
         unit_ref = spec.cells.get("unit")
         if spec.unit.casefold() != "arcmin":

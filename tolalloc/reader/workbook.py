@@ -67,7 +67,7 @@ def read_workbook(path: str | Path, options: ReadOptions | None = None) -> Proje
                         f"{column.header.ref}: the column {column.label} is ignored: the "
                         f"sensitivities of the rv-reducer output '{name}' are its stage's, "
                         "from the model and the Sensitivity column; delete the column")
-                outputs = output_stages(sheet, specs, ctx)
+                outputs = output_stages(sheet, specs, contributors, ctx)
             elif settings.model != "formula":
                 outputs = output_sensitivities(table, specs, contributors, ctx)
             elif contributors and not ctx.problems:
