@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import RV_GEOMETRY
+from tolalloc import document as layout
 from tolalloc import rv
 from tolalloc.cli import main
 from tolalloc.errors import InputError, WorkbookError
@@ -275,7 +276,9 @@ def test_the_sample_from_the_command_line(tmp_path, capsys):
     assert main(["run", str(path), "--json", "--no-output", "--samples", "20000"]) == 0
     document = json.loads(capsys.readouterr().out)
     rollup = document["outputs"]["rollup"]
-    assert sorted(r["name"] for r in rollup) == ["lost motion", "stage 1", "stage 2"]
+    assert sorted((r["name"], r["stage"]) for r in rollup) == [
+        ("lost motion", "total"), ("stage 1", "1"), ("stage 2", "2")]
+    assert layout.problems(document) == []
     runs = {r["name"]: r["document"] for r in document["outputs"]["runs"]}
     assert len(runs["stage 1"]["contributors"]) == 6 and len(runs["stage 2"]["contributors"]) == 9
     assert len(runs["lost motion"]["contributors"]) == 16

@@ -558,6 +558,8 @@ class OutputRollup(_Yield, total=False):
     allocated_yield: Share | None
     allocated_yield_method: str | None
     joint_failure: Share
+    #: an rv-reducer output's stage: '1', '2', '3' or 'total' (absent for the other models)
+    stage: str
 
 
 class OutputRun(TypedDict):

@@ -225,7 +225,9 @@ def rollup(result: OutputsRunResult) -> list[dict]:
     computed), yield_method of the workbook bands as submitted; allocated_status,
     allocated_yield, allocated_yield_method of the allocated bands (None without a joint
     allocation that succeeded); joint_failure (the fraction of the joint Monte Carlo's
-    samples outside this output's window)."""
+    samples outside this output's window); an rv-reducer output's row also its stage ('1',
+    '2', '3' or 'total', its Outputs Stage)."""
+    stages = {spec.name: spec.stage for spec in result.project.outputs if spec.stage is not None}
     rows = []
     for name, single in result.outputs:
         verdict = judge(single)
@@ -240,6 +242,8 @@ def rollup(result: OutputsRunResult) -> list[dict]:
                      "allocated_yield_method": None if allocated is None
                      else allocated.yield_method,
                      "joint_failure": result.joint.failures[name]})
+        if name in stages:
+            rows[-1]["stage"] = stages[name].removeprefix("stage")
 
     def worst(row):
         status, value = ((row["allocated_status"], row["allocated_yield"])
