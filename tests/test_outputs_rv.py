@@ -180,10 +180,10 @@ def test_joint_yield_against_a_brute_force_monte_carlo(book):
 
 
 def test_stagger_and_the_profile_optimiser_are_the_total_outputs(book):
-    settings = SETTINGS + [("stagger_angle", 0.01), ("max_preload", 0.5),
+    angle, limit = 0.03, 0.1
+    settings = SETTINGS + [("stagger_angle", angle), ("max_preload", limit),
                            ("optimise_profile", "yes")]
-    multi = run_outputs(read_workbook(rv_book(book, settings=settings)),
-                        RunOptions(samples=20_000))
+    multi = run_outputs(read_workbook(rv_book(book, settings=settings)))
     mesh = dict(multi.outputs)["mesh"]
     assert mesh.monte_carlo.stagger is None and mesh.profile is None
     assert ("the output 'mesh' is unstaggered: stagger_angle, max_preload (the staggered "
@@ -194,8 +194,32 @@ def test_stagger_and_the_profile_optimiser_are_the_total_outputs(book):
             "total") in mesh.warnings
     total = dict(multi.outputs)["lost motion"]
     assert total.monte_carlo.stagger is not None and total.profile is not None
-    assert any(w.startswith("stagger_angle 0.01 arcmin: the joint yield is of the unstaggered "
-                            "stages and total") for w in multi.warnings)
+    assert ("stagger_angle 0.03 arcmin: the joint yield counts an output of Stage total "
+            "staggered, as its own verdict does (stage 2 at max(dphi2 - 4 delta', 0), inside "
+            "only with the preload within max_preload 0.1 arcmin); the stage outputs "
+            "unstaggered, as their own verdicts are.") in multi.warnings
+    # brute force (docs/model.md 5): dphi2' = dphi2 - 4 delta', the staggered total is the
+    # other stages plus max(dphi2', 0), inside only with the preload max(-dphi2', 0) <= limit
+    m = 2_000_000
+    values = stages_by_hand(draw(np.random.default_rng(99), m))
+    corrected = values["mesh"] - 4 * angle
+    staggered = values["lost motion"] - values["mesh"] + np.maximum(corrected, 0.0)
+    ok_total = (staggered >= 0.0) & (staggered <= 0.5) & (np.maximum(-corrected, 0.0) <= limit)
+    inside = [ok_total] + [(values[n] >= lo) & (values[n] <= hi)
+                           for n, (lo, hi, _) in OUTPUTS.items() if n != "lost motion"]
+    together = float(np.mean(np.logical_and.reduce(inside)))
+    failure = 1.0 - float(np.mean(ok_total))
+    n = multi.joint.samples
+    assert abs(multi.joint.yield_ - together) < 4 * math.sqrt(together * (1 - together)
+                                                              * (1 / n + 1 / m))
+    assert abs(multi.joint.failures["lost motion"] - failure) < 4 * math.sqrt(
+        failure * (1 - failure) * (1 / n + 1 / m))
+    # the stagger bites: the unstaggered total fails otherwise often
+    plain = 1.0 - float(np.mean((values["lost motion"] >= 0) & (values["lost motion"] <= 0.5)))
+    assert abs(plain - failure) > 0.05
+    # and the total's own staggered Monte Carlo agrees with its share in the joint run
+    own = total.monte_carlo.stagger.yield_
+    assert abs(own - (1.0 - failure)) < 4 * math.sqrt(own * (1 - own) * 2 / n)
 
 
 def test_problems_of_an_rv_outputs_sheet(book):

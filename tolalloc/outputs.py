@@ -16,6 +16,9 @@ The joint yield P(L_k <= Y_k <= U_k for every k):
   stack, or its total; the joint Monte Carlo evaluates every stage and the total on the same
   draw, each output as :func:`tolalloc.stack.stage_stack` of its stage, the one stack its
   own single-output run is (tolalloc.project.output_project), stage 1's root term included.
+  With a stagger angle the total is counted as its own run's staggered Monte Carlo counts it
+  (tolalloc.rv.stagger_correction: stage 2 at max(dphi2 - 4 delta', 0), and inside only
+  with the preload within max_preload); the stages stay unstaggered, as their own runs are.
   No exact joint yield: the root term is not linear.
 * :func:`joint_yield_normal`: exact when every row is normal: Y is multivariate normal with
   mean offset + A mu and covariance A D R D A^T (D = diag(sigma_j), R the rows' correlation),
@@ -41,6 +44,7 @@ import numpy as np
 from .distributions import RowSampler, contributor_sampling, normal_cdf
 from .errors import InputError, TimeLimitError
 from .intervals import INTERVALS
+from .rv import stagger_correction
 from .stack import (Stack, row_directions, row_moments, stage_rows, stage_stack,
                     unknown_shift_rows)
 
@@ -197,16 +201,26 @@ def _matrix(stack: Stack, outputs: Sequence[Output]) -> tuple[np.ndarray, np.nda
 
 def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_000,
                 seed: int = 0, interval: str = "clopper-pearson", confidence: float = 0.95,
-                deadline: float | None = None) -> JointYield:
+                deadline: float | None = None, stagger_angle: float = 0.0,
+                max_preload: float | None = None) -> JointYield:
     """The Monte Carlo joint yield over the shared rows (module docstring); past ``deadline``
     (time.time()) it stops between blocks with TimeLimitError. Formula outputs are each
     evaluated on the same draw of the rows' values (nominal + deviation); a draw where a
     formula has no value counts outside that output's window. RV outputs are each evaluated
-    as the stack of their stage (tolalloc.stack.stage_stack) on the same draw."""
+    as the stack of their stage (tolalloc.stack.stage_stack) on the same draw; with
+    ``stagger_angle`` [arcmin] > 0 an RV total output is the staggered total, inside only with
+    the preload within ``max_preload`` [arcmin] (None: no limit; module docstring)."""
     check_linear(stack, outputs, formulas=True)
     formulas = [o.formula for o in outputs if o.formula is not None]
     stages = [(stage_rows(stack, o.stage), stage_stack(stack, o.stage))
               for o in outputs if o.stage is not None]
+    staggered = np.array([o.stage == "total" for o in outputs]) & (stagger_angle > 0)
+    if staggered.any():
+        if "stage2" not in stack.stages:
+            raise InputError([f"stagger_angle {stagger_angle:g} needs the rv-reducer model's "
+                              "stage 2; set stagger_angle to 0"])
+        mesh = (stage_rows(stack, "stage2"), stage_stack(stack, "stage2"))
+        preload_limit = math.inf if max_preload is None else max_preload
     direction = shared_directions(stack, outputs)
     plans = [contributor_sampling(c, d) for c, d in zip(stack.contributors, direction)]
     sampler = RowSampler(plans, correlation=stack.correlation)
@@ -237,7 +251,13 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
                           np.array([part.evaluate(x[rows].T)["total"] for rows, part in stages]))
         else:
             values = coefficients @ block.astype(float) + constants[:, None]
+        if staggered.any():  # the total with stage 2 staggered, as montecarlo.simulate
+            dphi2 = mesh[1].evaluate(x[mesh[0]].T)["total"]
+            backlash, preload = stagger_correction(dphi2, stagger_angle)
+            values[staggered] += backlash - dphi2
         inside = (values >= lower) & (values <= upper)
+        if staggered.any():
+            inside[staggered] &= preload <= preload_limit
         outside += size - inside.sum(axis=1)
         inside_all += int(np.count_nonzero(inside.all(axis=0)))
         done += size

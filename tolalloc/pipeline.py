@@ -378,7 +378,9 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     # the joint Monte Carlo under the Settings' max_seconds too (and the caller's deadline)
     limit = time.time() + settings.max_seconds
     joint = joint_yield(final, outputs, samples=samples, seed=seed,
-                        deadline=limit if options.deadline is None else min(limit, options.deadline))
+                        deadline=limit if options.deadline is None else min(limit, options.deadline),
+                        **(dict(stagger_angle=settings.stagger_angle,
+                                max_preload=settings.max_preload) if settings.is_rv else {}))
     exact = None
     if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula \
             and not settings.is_rv:
@@ -409,11 +411,13 @@ def _rv_joint_warnings(settings) -> list[str]:
              "total evaluated on the same draw of the rows, stage 1's root term included (no "
              "exact joint yield: the root term is not linear)."]
     if settings.stagger_angle > 0:
-        found.append(f"stagger_angle {settings.stagger_angle:g} arcmin: the joint yield is of "
-                     "the unstaggered stages and total (the joint Monte Carlo does not model "
-                     "the staggered assembly or max_preload), while the output of Stage total "
-                     "is judged on its own staggered Monte Carlo; compare the two, or set "
-                     "stagger_angle to 0 for the joint numbers.")
+        limit = ("" if settings.max_preload is None
+                 else f", inside only with the preload within max_preload "
+                      f"{settings.max_preload:g} arcmin")
+        found.append(f"stagger_angle {settings.stagger_angle:g} arcmin: the joint yield counts "
+                     "an output of Stage total staggered, as its own verdict does (stage 2 at "
+                     f"max(dphi2 - 4 delta', 0){limit}); the stage outputs unstaggered, as "
+                     "their own verdicts are.")
     return found
 
 
