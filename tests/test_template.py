@@ -72,7 +72,8 @@ def test_shipped_sample_matches_its_builder(tmp_path):
         "sys.path.insert(0, str(HERE.parent))", f"sys.path.insert(0, {str(ROOT)!r})"))
     subprocess.run([sys.executable, str(copy)], check=True, capture_output=True)
     for name in ("RV-40E-121.xlsx", "motor-assembly-gap.xlsx", "pin-in-bore.xlsx",
-                 "gearbox-end-play-and-seal-gap.xlsx", "pin-in-bore-two-gaps.xlsx"):
+                 "gearbox-end-play-and-seal-gap.xlsx", "pin-in-bore-two-gaps.xlsx",
+                 "RV-40E-121-stages.xlsx"):
         assert content(ROOT / "samples" / name) == content(tmp_path / name), (
             f"samples/{name} is out of date: run `python samples/build_samples.py`")
 

@@ -10,9 +10,8 @@ from . import rv
 from .correlation import CorrelationPair, correlation_matrix
 from .errors import InputError
 from .outputs import Output
-from .schema import (CONTRIBUTORS_SHEET, CORRELATION_SHEET, GROUP_HEADER, OUTPUT_FORMULA_HEADER,
-                     OUTPUT_SENSITIVITY_HEADER, OUTPUT_STAGE_HEADER, OUTPUT_STAGE_TOTAL,
-                     OUTPUTS_SHEET)
+from .schema import (CONTRIBUTORS_SHEET, CORRELATION_SHEET, GROUP_HEADER, OUTPUT_STAGE_HEADER,
+                     OUTPUT_STAGE_TOTAL, OUTPUTS_SHEET)
 from .stack import Contributor, Stack, stage_rows, stage_stack
 
 RV_STAGE_KEYS = ("stage1", "stage2", "stage3")
@@ -323,12 +322,6 @@ def shared_outputs(project: Project) -> tuple[Stack, tuple[Output, ...]]:
                           "sheet is one output (the Settings' window)"])
     if project.settings.is_rv:
         return _rv_outputs(project)
-    if project.settings.model not in ("linear", "formula"):
-        raise InputError([f"{OUTPUTS_SHEET}: several outputs are read for the linear model (a "
-                          f"{OUTPUT_SENSITIVITY_HEADER.format(name='NAME')} column per output), "
-                          f"the formula model (a {OUTPUT_FORMULA_HEADER} per output) and the "
-                          f"rv-reducer model (a {OUTPUT_STAGE_HEADER} per output); this "
-                          f"workbook's model is {project.settings.model}"])
     if any((spec.formula is None) == project.settings.is_formula for spec in project.outputs):
         raise InputError([f"{OUTPUTS_SHEET}: a formula model needs a compiled formula for "
                           "every output, a linear model none"])
