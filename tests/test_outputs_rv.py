@@ -114,6 +114,10 @@ def test_a_stage_output_is_that_stage_alone(book):
     assert mesh.evaluation.rss_mean == pytest.approx(centre, abs=1e-12)
     assert ("the output 'mesh' is stage 2 of the reducer alone: its 3 rows; the other stages' "
             "6 rows do not enter it") in mesh.warnings
+    assert ("A stage output is that stage of the reducer alone, its rows only, out of the 9: "
+            "'gears' (stage 1) 4, 'mesh' (stage 2) 3, 'bearing' (stage 3) 2; without the "
+            "staggered assembly and the profile optimiser, which are the total's."
+            ) in multi.warnings
 
 
 def test_a_stage_output_with_the_root_term_against_a_brute_force_draw(book):

@@ -377,16 +377,17 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                                            [single for _, single in results]))
     # the joint Monte Carlo under the Settings' max_seconds too (and the caller's deadline)
     limit = time.time() + settings.max_seconds
+    stagger = (dict(stagger_angle=settings.stagger_angle, max_preload=settings.max_preload)
+               if settings.is_rv else {})
     joint = joint_yield(final, outputs, samples=samples, seed=seed,
                         deadline=limit if options.deadline is None else min(limit, options.deadline),
-                        **(dict(stagger_angle=settings.stagger_angle,
-                                max_preload=settings.max_preload) if settings.is_rv else {}))
+                        **stagger)
     exact = None
     if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula \
             and not settings.is_rv:
         exact = joint_yield_normal(final, outputs)
     if settings.is_rv:
-        warnings += _rv_joint_warnings(settings)
+        warnings += _rv_joint_warnings(project, results)
     if settings.is_formula:
         warnings.append("The joint yield of the formula outputs is a Monte Carlo: every "
                         "output's formula evaluated on the same draw of the shared rows (no "
@@ -405,11 +406,21 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                             tuple(map(warning, warnings)))
 
 
-def _rv_joint_warnings(settings) -> list[str]:
-    """What the joint yield of RV outputs is, and what it leaves out."""
+def _rv_joint_warnings(project: Project, results) -> list[str]:
+    """What the RV outputs are (a stage alone, its rows), what their joint yield is and what
+    it leaves out."""
+    settings = project.settings
     found = ["The joint yield of the rv-reducer outputs is a Monte Carlo: every stage and the "
              "total evaluated on the same draw of the rows, stage 1's root term included (no "
              "exact joint yield: the root term is not linear)."]
+    runs = dict(results)
+    alone = [f"'{spec.name}' (stage {spec.stage.removeprefix('stage')}) "
+             f"{len(runs[spec.name].stack.contributors)}" for spec in project.outputs
+             if spec.stage not in (None, "total")]
+    if alone:
+        found.append(f"A stage output is that stage of the reducer alone, its rows only, out of "
+                     f"the {len(project.contributors)}: {', '.join(alone)}; without the "
+                     "staggered assembly and the profile optimiser, which are the total's.")
     if settings.stagger_angle > 0:
         limit = ("" if settings.max_preload is None
                  else f", inside only with the preload within max_preload "
