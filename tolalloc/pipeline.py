@@ -245,7 +245,7 @@ def run(project: Project, options: RunOptions | None = None) -> RunResult:
     warnings = list(project.warnings)
     errors = []
     first_contact = None
-    if settings.is_rv:
+    if settings.is_rv and project.stage in (None, "stage2"):  # not of stage 1 or 3 alone
         first_contact, errors, notes = _stage2_warnings(project, stacks[side], finals[side])
         warnings += notes
     shift_sides = None
@@ -314,6 +314,13 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     warnings = []
     allocation = None
     final = stack
+    if settings.is_rv and settings.method != "none":
+        raise InputError([f"{settings.cells.get('method', 'Settings method')}: the outputs of an "
+                          f"rv-reducer model are not allocated jointly (the joint allocation is "
+                          f"linear, and stage 1's root term is not); set method to none to "
+                          f"judge the stages and the total, or allocate the total alone: a "
+                          f"workbook without the {OUTPUTS_SHEET} sheet, its window in the "
+                          "Settings"])
     if settings.method not in ("none",) + JOINT_METHODS:
         raise InputError([f"{settings.cells.get('method', 'Settings method')}: several outputs "
                           f"are allocated by one of {', '.join(JOINT_METHODS)} (one allocation "
@@ -388,11 +395,16 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     results = tuple(results)
     if settings.is_formula and final is not stack and settings.criterion == "statistical":
         warnings.extend(_yield_misses(project.outputs, [single for _, single in results]))
+    stagger = (dict(stagger_angle=settings.stagger_angle, max_preload=settings.max_preload)
+               if settings.is_rv else {})
     joint = timed("the joint Monte Carlo", lambda: joint_yield(
-        final, outputs, samples=samples, seed=seed, deadline=single.deadline))
+        final, outputs, samples=samples, seed=seed, deadline=single.deadline, **stagger))
     exact = None
-    if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula:
+    if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula \
+            and not settings.is_rv:
         exact = joint_yield_normal(final, outputs)
+    if settings.is_rv:
+        warnings += _rv_joint_warnings(project, results)
     if settings.is_formula:
         warnings.append("The joint yield of the formula outputs is a Monte Carlo: every "
                         "output's formula evaluated on the same draw of the shared rows (no "
@@ -409,6 +421,32 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                         f"({settings.criterion}); the joint yield is of the allocated bands.")
     return OutputsRunResult(project, results, final, joint, exact, allocation,
                             tuple(map(warning, warnings)))
+
+
+def _rv_joint_warnings(project: Project, results) -> list[str]:
+    """What the RV outputs are (a stage alone, its rows), what their joint yield is and what
+    it leaves out."""
+    settings = project.settings
+    found = ["The joint yield of the rv-reducer outputs is a Monte Carlo: every stage and the "
+             "total evaluated on the same draw of the rows, stage 1's root term included (no "
+             "exact joint yield: the root term is not linear)."]
+    runs = dict(results)
+    alone = [f"'{spec.name}' (stage {spec.stage.removeprefix('stage')}) "
+             f"{len(runs[spec.name].stack.contributors)}" for spec in project.outputs
+             if spec.stage not in (None, "total")]
+    if alone:
+        found.append(f"A stage output is that stage of the reducer alone, its rows only, out of "
+                     f"the {len(project.contributors)}: {', '.join(alone)}; without the "
+                     "staggered assembly and the profile optimiser, which are the total's.")
+    if settings.stagger_angle > 0:
+        limit = ("" if settings.max_preload is None
+                 else f", inside only with the preload within max_preload "
+                      f"{settings.max_preload:g} arcmin")
+        found.append(f"stagger_angle {settings.stagger_angle:g} arcmin: the joint yield counts "
+                     "an output of Stage total staggered, as its own verdict does (stage 2 at "
+                     f"max(dphi2 - 4 delta', 0){limit}); the stage outputs unstaggered, as "
+                     "their own verdicts are.")
+    return found
 
 
 def _yield_misses(specs, results) -> list[str]:
@@ -501,7 +539,7 @@ def _stage2_warnings(project: Project, stack: Stack, final: Stack):
     s = math.sqrt(1.0 - k1 * k1)
     phi0 = math.degrees(math.acos(k1))
     errors, notes = [], []
-    nominal = stack.base.get("stage2", 0.0)
+    nominal = float(rv.modification_backlash(geometry, d_rrp, d_rp))  # stage 2's base
     region = str(rv.first_contact_region(geometry, d_rrp, d_rp))
     if region == "interference":
         errors.append(f"the nominal design interferes: with {pair} the cycloid tip "
