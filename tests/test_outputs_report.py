@@ -151,19 +151,6 @@ def test_the_pdf_of_the_outputs_report(pdf_tools, gearbox, tmp_path):
         assert f"Output {entry['name']}" in every
 
 
-def test_the_results_workbook_of_several_outputs_is_refused_with_the_way(tmp_path, capsys):
-    results = tmp_path / "gearbox.results.xlsx"
-    assert main(["run", str(GEARBOX), "-o", str(results), "--samples", "2000"]) == 0
-    capsys.readouterr()
-    # its Summary is the roll-up, not one run's Section / Quantity / Value table: the report
-    # says where a report of it comes from rather than reading the roll-up as one output
-    assert main(["report", str(results), "-o", str(tmp_path / "r.html")]) == 2
-    error = capsys.readouterr().err
-    assert "is the results workbook of several outputs (an Outputs sheet)" in error
-    assert "`tolalloc run INPUT.xlsx --report REPORT.html`" in error
-    assert not (tmp_path / "r.html").exists()
-
-
 def test_the_what_if_of_yields_near_one_is_a_row_a_scale(gearbox):
     html = render_html(gearbox["json"], now=NOW)
     for i, entry in enumerate(gearbox["document"]["outputs"]["runs"]):

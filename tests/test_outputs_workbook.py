@@ -12,8 +12,8 @@ from libreoffice import recalculated_values, soffice_available
 from tolalloc.cli import main
 from tolalloc.iotools import file_sha256
 from tolalloc.sheets import HEADER_ROW
-from tolalloc.writer.outputs import (BANDS_COLUMNS, JOINT_COLUMNS, NOT_COMPUTED, ROLLUP_COLUMNS,
-                                     WINDOWS_COLUMNS)
+from tolalloc.writer.outputs import (BANDS_COLUMNS, JOINT_ALLOCATION_COLUMNS, JOINT_COLUMNS,
+                                     NOT_COMPUTED, ROLLUP_COLUMNS, WINDOWS_COLUMNS)
 
 #: the housing H enters the end play (H - S) and the seal gap (H - L); bands in mm
 ROWS = [("H", -0.02, 0.02, 40.0, 1, 1), ("S", -0.03, 0.0, 39.9, -1, None),
@@ -88,7 +88,11 @@ def test_rollup_sheet_holds_the_documents_numbers(book, tmp_path, capsys):
     document, out = run_both(book, tmp_path, capsys, "none")
     section = document["outputs"]
     wb = openpyxl.load_workbook(out)
-    assert wb.sheetnames == ["Settings", "Contributors", "Outputs", "Summary"]  # no allocation
+    # no allocation; then each output's own run on its own sheets, numbered by its row on
+    # the Outputs sheet (its allocation skipped: no Allocation sheet of its own either)
+    assert wb.sheetnames == ["Settings", "Contributors", "Outputs", "Summary",
+                             "Output 1 Summary", "Output 1 Yield", "Output 1 Sensitivity",
+                             "Output 2 Summary", "Output 2 Yield", "Output 2 Sensitivity"]
     ws = wb["Summary"]
     assert wb.active.title == "Summary"
     rows = table(ws, HEADER_ROW, ROLLUP_COLUMNS, 2)
@@ -111,7 +115,10 @@ def test_rollup_sheet_holds_the_documents_numbers(book, tmp_path, capsys):
             "Cpk": single["statistical"]["cpk"], "Monte Carlo yield": mc["yield"],
             "Yield 95 % low": mc["yield_ci95"][0], "Yield 95 % high": mc["yield_ci95"][1],
             "Samples": mc["samples"], "Exact yield": as_cell(single["exact"]["yield"]),
-            "Outside in the joint run": entry["joint_failure"]})
+            "Outside in the joint run": entry["joint_failure"],
+            "Number": 1 + [e["name"] for e in section["runs"]].index(entry["name"])})
+    # the Outputs sheet lists the end play first (outputs_book)
+    assert [(r["Output"], r["Number"]) for r in rows] == [("seal gap", 2), ("end play", 1)]
     # by hand, workbook bands, normal rows with sigma = width / 6: end play = H - S lies in
     # [39.98 - 39.9, 40.02 - 39.87] = [0.08, 0.15], sigma sqrt((0.04/6)^2 + (0.03/6)^2);
     # seal gap = H - L in [39.98 - 0.01, 40.02 + 0.01], sigma sqrt((0.04/6)^2 + (0.02/6)^2)
@@ -146,7 +153,7 @@ def test_allocation_sheet_shows_old_and_new_bands(book, tmp_path, capsys):
     allocation = document["outputs"]["allocation"]
     assert allocation["status"] == "optimal"
     wb = openpyxl.load_workbook(out)
-    assert wb.sheetnames[-2:] == ["Summary", "Allocation"]
+    assert wb.sheetnames[3:6] == ["Summary", "Allocation", "Output 1 Summary"]
     ws = wb["Allocation"]
     bands = table(ws, HEADER_ROW, BANDS_COLUMNS, 3)
     # the old bands are the workbook's (mm), the new ones the document's
@@ -219,7 +226,9 @@ def test_gearbox_sample_writes_its_results_workbook(tmp_path, capsys):
     assert main(["run", str(sample), "-o", str(out), "--samples", "4000"]) == 0
     assert f"wrote {out}" in capsys.readouterr().out
     wb = openpyxl.load_workbook(out)
-    assert wb.sheetnames[-2:] == ["Summary", "Allocation"]
+    assert wb.sheetnames[-10:] == ["Summary", "Allocation"] + [
+        f"Output {n} {sheet}" for n in (1, 2)
+        for sheet in ("Summary", "Allocation", "Yield", "Sensitivity")]
     bands = table(wb["Allocation"], HEADER_ROW, BANDS_COLUMNS, len(ids))
     assert [b["ID"] for b in bands] == ids
 
@@ -247,7 +256,10 @@ def test_an_infeasible_joint_allocation_allocates_nothing(book, tmp_path, capsys
     assert [(b["ID"], b["Old lower [mm]"], b["Old upper [mm]"], b["New lower [mm]"],
              b["New upper [mm]"]) for b in bands] == [
         (i, lo, hi, "not allocated", "not allocated") for i, lo, hi, *_ in ROWS]
-    assert ws.cell(HEADER_ROW + 5, 1).value is None  # no windows table of bands not allocated
+    # no windows table of bands not allocated: the allocation's own quantities follow the bands
+    quantities = table(ws, HEADER_ROW + 5, JOINT_ALLOCATION_COLUMNS, 3)
+    assert [(q["Joint allocation"], q["Value"]) for q in quantities] == [
+        ("Method", "least-cost"), ("Criterion", "worst-case"), ("Status", "infeasible")]
 
 
 def test_the_joint_verdict_is_on_the_summary(tmp_path, capsys):

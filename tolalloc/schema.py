@@ -20,6 +20,13 @@ PROFILE_TARGET_SHEET = "Profile target"
 #: (tolalloc.sensitivity) in a results workbook (tolalloc.writer.rare_sheets)
 RARE_YIELD_SHEET = "Rare yield"
 SOBOL_SHEET = "Sobol"
+#: output N's own result sheets in the results workbook of several outputs (N its row on the
+#: Outputs sheet, from 1): ``Output 1 Summary``, ``Output 1 Yield``, ... (tolalloc.writer)
+OUTPUT_SHEET = "Output {number} {sheet}"
+#: a verdict's yield_method in words (the Summary's verdict Yield note, read back by
+#: tolalloc.htmlreport.readback)
+YIELD_METHOD_WORDS = {"monte-carlo": "Monte Carlo", "staggered monte-carlo": "staggered Monte Carlo",
+                      "exact": "exact convolution"}
 #: correlated rows (tolalloc.correlation): one pair a row, ID, ID, rho
 CORRELATION_SHEET = "Correlation"
 CORRELATION_HEADERS = ("ID", "ID", "Rho")

@@ -63,11 +63,15 @@ from ..errors import InputError
 from ..iotools import ReadLimits, file_sha256, load_book, read_regular
 from ..manifest import MANIFEST, read_manifest
 from ..rare import method_of_words
+from ..verdict import STATUSES
 from ..xlsxio import is_tolalloc_output
-from ..schema import RARE_YIELD_SHEET, SOBOL_SHEET, normalise
+from ..schema import (OUTPUT_SHEET, RARE_YIELD_SHEET, SOBOL_SHEET, YIELD_METHOD_WORDS,
+                      normalise)
 
 SUMMARY, ALLOCATION, YIELD, SENSITIVITY, PROFILE = ("Summary", "Allocation", "Yield",
                                                      "Sensitivity", "Profile")
+#: the sheets of one run's results (a workbook of several outputs has them once per output)
+RUN_SHEETS = (SUMMARY, ALLOCATION, YIELD, SENSITIVITY, PROFILE, RARE_YIELD_SHEET, SOBOL_SHEET)
 CONSOLIDATED = "Consolidated"
 
 
@@ -399,8 +403,14 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
     try:
         with load_book(path, limits) as book:  # the checked reader: limits, existing cells
             grids = {name: _grid(book, name) for name in
-                     (SUMMARY, ALLOCATION, YIELD, SENSITIVITY, PROFILE, CONSOLIDATED, "Settings",
-                      RARE_YIELD_SHEET, SOBOL_SHEET)}
+                     (*RUN_SHEETS, CONSOLIDATED, "Settings")}
+            rollup = (_find(grids[SUMMARY], "output", "lower_limit", "upper_limit")
+                      if _find(grids[SUMMARY], "section", "quantity", "value") is None
+                      else None)
+            # the results of several outputs: each output's own run on its own sheets
+            own = {number: {name: _grid(book, OUTPUT_SHEET.format(number=number, sheet=name))
+                            for name in RUN_SHEETS}
+                   for number in _output_numbers(rollup)}
     except InputError as error:
         problems = getattr(error, "problems", None) or [str(error)]
         raise InputError([f"'{path}': not a readable results workbook: {problem}"
@@ -411,13 +421,12 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
                                           file_sha256(path)))
         return loaded
     summary = _find(grids[SUMMARY], "section", "quantity", "value")
-    if summary is None and _find(grids[SUMMARY], "output", "lower_limit", "upper_limit"):
-        # the roll-up of tolalloc.writer.outputs: its tables hold no output's whole run
-        raise InputError(f"'{path}' is the results workbook of several outputs (an Outputs "
-                         "sheet); its tables hold the roll-up, not each output's run. Write "
-                         "the report with the run: `tolalloc run INPUT.xlsx --report "
-                         "REPORT.html`, or from its JSON document: `tolalloc run INPUT.xlsx "
-                         "--json > RUN.json`, then `tolalloc report RUN.json -o REPORT.html`.")
+    if rollup is not None:
+        loaded = Loaded("run", {}, origin="workbook")
+        loaded.document = _outputs_document(path, grids, rollup, own, loaded.notes)
+        loaded.written = loaded.document.pop("_written", None)
+        _workbook_files(loaded, path, grids)
+        return loaded
     if summary is None:
         raise InputError(f"'{path}' has no tolalloc results: no 'Summary' sheet with a "
                          "Section / Quantity / Value table (a results workbook is written by "
@@ -425,6 +434,13 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
     loaded = Loaded("run", {}, origin="workbook")
     loaded.document = workbook_document(grids, loaded.notes)
     loaded.written = loaded.document.pop("_written", None)
+    _workbook_files(loaded, path, grids)
+    return loaded
+
+
+def _workbook_files(loaded: Loaded, path: Path, grids) -> None:
+    """The results workbook (hashed: the report reads it), the input it names and the
+    Settings table the results workbook holds (the input's, copied)."""
     loaded.files.append(SourceFile("results workbook", path.name, path, file_sha256(path)))
     given = loaded.document.get("input")
     if given:
@@ -433,7 +449,199 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
     if table is not None:
         loaded.settings = [(str(row["key"]), row.get("value"), str(row.get("unit") or ""))
                            for row in table.rows if row.get("key") not in (None, "")]
-    return loaded
+
+
+# ---------------------------------------------------------------------------------------------
+# several outputs (tolalloc.writer.outputs)
+# ---------------------------------------------------------------------------------------------
+
+def _output_numbers(rollup: _Table | None) -> list[int]:
+    """The roll-up's output numbers (their rows on the Outputs sheet, from 1), in order."""
+    if rollup is None:
+        return []
+    numbers = [_number(row.get("number")) for row in rollup.rows]
+    return sorted({int(n) for n in numbers if n is not None and n == int(n) and n >= 1})
+
+
+def _outputs_document(path: Path, grids, rollup: _Table, own: dict[int, dict],
+                      notes: list[str]) -> dict:
+    """The run document of several outputs (tolalloc.report.outputs_to_dict) from the
+    roll-up, joint yield and joint verdict of the Summary, the joint allocation of the
+    Allocation sheet and each output's own sheets (read as one output's results,
+    :func:`workbook_document`): the worst output's document with the ``outputs`` section."""
+    numbers = {}
+    for row in rollup.rows:
+        number = _number(row.get("number"))
+        if number is None or not own.get(int(number), {}).get(SUMMARY):
+            raise InputError(
+                f"'{path}' is the results workbook of several outputs (an Outputs sheet) "
+                f"without output {row.get('output')!r}'s own sheets ('"
+                + OUTPUT_SHEET.format(number="N", sheet=SUMMARY) + "', ...: a tolalloc before "
+                "they were written, or they were deleted); its Summary holds the roll-up, "
+                "not each output's run. Run it again with this tolalloc, or write the report "
+                "with the run: `tolalloc run INPUT.xlsx --report REPORT.html`, or from its "
+                "JSON document: `tolalloc run INPUT.xlsx --json > RUN.json`, then `tolalloc "
+                "report RUN.json -o REPORT.html`.")
+        numbers[str(row["output"])] = int(number)
+    runs = []
+    for name, number in sorted(numbers.items(), key=lambda item: item[1]):
+        said: list[str] = []
+        document = workbook_document(own[number], said)
+        written = document.pop("_written", None)
+        notes.extend(f"Output {name}: {note}" for note in said)
+        runs.append({"name": name, "document": document, "_written": written})
+    documents = {entry["name"]: entry["document"] for entry in runs}
+    rollup_rows = [_rollup_entry(row, documents[str(row["output"])]) for row in rollup.rows]
+    failures = {entry["name"]: next(r["joint_failure"] for r in rollup_rows
+                                    if r["name"] == entry["name"]) for entry in runs}
+    joint, joint_exact = _joint_yields(grids[SUMMARY], failures)
+    worst = rollup_rows[0]["name"]
+    document = json.loads(json.dumps(documents[worst]))  # a copy: the worst output's own
+    said = _summary_notes(grids[SUMMARY])
+    own_said = ([f"Error: {e}" for e in document["errors"]]
+                + [f"Warning: {w}" for w in document["warnings"]])
+    run_warnings = [text[len("Warning: "):] for text in said[len(own_said):]
+                    if text.startswith("Warning: ")] if said[:len(own_said)] == own_said else []
+    document["warnings"] = document["warnings"] + run_warnings
+    document["_written"] = runs[0].pop("_written")
+    for entry in runs[1:]:
+        entry.pop("_written")
+    document["outputs"] = {"rollup": rollup_rows, "joint": joint, "joint_exact": joint_exact,
+                           "joint_verdict": _joint_verdict(grids[SUMMARY]),
+                           "allocation": _joint_allocation(grids[ALLOCATION]),
+                           "warnings": run_warnings, "runs": runs}
+    section = document["outputs"]
+    missing = ([] if section["joint_exact"] is None else
+               ["the exact joint yield's share outside each output's window"]) + (
+        [] if not (section["allocation"] or {}).get("outputs") else
+        ["the joint allocation's note on an output that cannot be met alone"])
+    if missing:
+        notes.append("The results workbook of several outputs does not hold "
+                     + " nor ".join(missing) + " (the run's JSON document has them).")
+    return document
+
+
+def _status(value) -> str | None:
+    """A verdict status from its cell ('n/a' or anything else: None)."""
+    text = str(value or "").strip().lower()
+    return text if text in STATUSES else None
+
+
+def _rollup_entry(row: dict, document: dict) -> dict:
+    """One roll-up row: the window and verdicts of the Roll-up table, the yield each verdict
+    judged from the output's own Summary (tolalloc.verdict.rollup: the verdict's yield)."""
+    verdict = document.get("verdict") or {}
+    allocated_status = _status(row.get("verdict_allocated"))
+    allocated = document.get("allocated_verdict") or {} if allocated_status else {}
+    unit = row.get("unit")
+    return {"name": str(row["output"]), "unit": None if unit in (None, "") else str(unit),
+            "lower_limit": _number(row.get("lower_limit")),
+            "upper_limit": _number(row.get("upper_limit")),
+            "status": _status(row.get("verdict_as_submitted")),
+            "yield": verdict.get("yield"), "yield_method": verdict.get("yield_method"),
+            "allocated_status": allocated_status,
+            "allocated_yield": allocated.get("yield") if allocated_status else None,
+            "allocated_yield_method": (allocated.get("yield_method") if allocated_status
+                                       else None),
+            "joint_failure": _number(row.get("outside_in_the_joint_run"))}
+
+
+def _joint_yields(grid, failures: dict[str, float | None]) -> tuple[dict, dict | None]:
+    """The Joint yield table: its Monte Carlo row (each output's share outside its window
+    from the roll-up's 'Outside in the joint run') and its exact row, where there is one."""
+    table = _find(grid, "joint_yield", "yield", "interval_low", "interval_high")
+    rows = table.rows if table is not None else []
+    found = []
+    for row in rows:
+        match = re.search(r"\(([^()]*)\)\s*$", str(row.get("joint_yield") or ""))
+        low, high = _number(row.get("interval_low")), _number(row.get("interval_high"))
+        samples = _number(row.get("samples"))
+        entry = {"method": match.group(1) if match else None,
+                 "yield": _number(row.get("yield")),
+                 "interval": [low, high] if low is not None and high is not None else None,
+                 "worst": row.get("fails_most_often"),
+                 "confidence": _number(row.get("confidence"))}
+        if samples is not None:  # the exact row has none ('n/a')
+            entry["samples"] = int(samples)
+        found.append(entry)
+    if not found:
+        raise InputError("the Summary of several outputs has no Joint yield table (Joint "
+                         "yield, Yield, Interval low, Interval high, ...).")
+    found[0]["failures"] = failures
+    return found[0], (found[1] if len(found) > 1 else None)
+
+
+def _quantities(table: _Table | None, first: str) -> list[tuple[str, object]]:
+    """A two-column table's (quantity, value) rows, the quantity normalised."""
+    return [(normalise(r[first]), r.get("value")) for r in (table.rows if table else [])
+            if r.get(first) not in (None, "")]
+
+
+def _absent(value):
+    """A cell the writer marks 'n/a' (a number the run did not compute): None."""
+    return None if isinstance(value, str) and value.strip().lower() == "n/a" else value
+
+
+def _joint_verdict(grid) -> dict | None:
+    """The Joint verdict table (tolalloc.writer.outputs.joint_verdict_rows)."""
+    rows = _quantities(_find(grid, "joint_verdict", "value"), "joint_verdict")
+    if not rows:
+        return None
+    values = dict(rows)
+    low, high = _number(values.get("yield_95_%_low")), _number(values.get("yield_95_%_high"))
+    return {"status": _status(values.get("status")), "reason": str(values.get("reason") or ""),
+            "basis": values.get("decided_by"), "bands": values.get("bands"),
+            "yield_target": _number(values.get("yield_target")),
+            "actions": [str(v) for k, v in rows if k == "next_step"],
+            "notes": [str(v) for k, v in rows if k == "verdict_note"],
+            "yield": _number(values.get("yield")),
+            "yield_ci95": [low, high] if low is not None and high is not None else None,
+            "yield_method": values.get("yield_method") or None}
+
+
+def _joint_allocation(grid) -> dict | None:
+    """The joint allocation of the Allocation sheet: its quantities, its bands (the new ones
+    where it succeeded) and each output's stack on them."""
+    rows = _quantities(_find(grid, "joint_allocation", "value"), "joint_allocation")
+    if not rows:
+        return None
+    values = dict(rows)
+    allocation = {"method": values.get("method"), "criterion": values.get("criterion"),
+                  "status": values.get("status"), "cost": _number(_absent(values.get("cost"))),
+                  "message": values.get("message"), "solver": values.get("solver") or None,
+                  "attempts": [str(v) for k, v in rows if k == "attempt"], "rows": [],
+                  "outputs": []}
+    bands = _find(grid, "id", "old_lower", "old_upper", "new_lower", "new_upper")
+    for row in bands.rows if bands is not None else []:
+        entry = {"id": str(row["id"]), "old_lower": _number(row.get("old_lower")),
+                 "old_upper": _number(row.get("old_upper")),
+                 "locked": str(row.get("locked") or "").lower() == "yes",
+                 "at_limit": row.get("at_limit") or None,
+                 "kept": str(row.get("kept") or "").lower() == "yes",
+                 "reason": row.get("why_kept") or None}
+        if allocation["status"] == "optimal":  # else 'not allocated'
+            entry.update(lower=_number(row.get("new_lower")), upper=_number(row.get("new_upper")),
+                         width=_number(row.get("new_width")), cost=_number(row.get("cost")))
+        allocation["rows"].append(entry)
+    windows = _find(grid, "output", "worst_case_min", "worst_case_max", "mean", "sigma")
+    for row in windows.rows if windows is not None else []:
+        allocation["outputs"].append(
+            {"name": str(row["output"]), "binds": str(row.get("binds") or "").lower() == "yes",
+             **{key: _number(row.get(key)) for key in ("worst_case_min", "worst_case_max",
+                                                       "mean", "sigma", "lower_margin",
+                                                       "upper_margin")}})
+    return allocation
+
+
+def _summary_notes(grid) -> list[str]:
+    """The texts under the Summary's 'Notes' heading (column A), in order."""
+    if grid is None:
+        return []
+    start = next((r for r in sorted(grid.rows) if grid.rows[r].get(1) == "Notes"), None)
+    if start is None:
+        return []
+    return [str(grid.rows[r][1]) for r in sorted(grid.rows)
+            if r > start and isinstance(grid.rows[r].get(1), str)]
 
 
 def _summary_rows(grid) -> list[dict]:
@@ -725,13 +933,20 @@ def _verdict(rows: list[dict], prefix: str = "") -> dict | None:
     reason = values.get("reason") or notes.get("verdict") or ""
     bands = values.get("bands") or _bands_of({"note": str(notes.get("decided_by") or "")
                                                .removeprefix("of the ")})
+    # the Yield row's note: '<bands>, <method in words>: yield ...' (tolalloc.writer.summary)
+    words = str(notes.get("yield") or "").partition(": ")[0].rpartition(", ")[2]
+    method = next((m for m, w in YIELD_METHOD_WORDS.items() if w == words), None)
+    low = _number(values.get("verdict_yield_95_%_low"))
+    high = _number(values.get("verdict_yield_95_%_high"))
+    interval = {} if low is None or high is None else {"yield_ci95": [low, high]}
     return {"status": status, "reason": str(reason),
             "basis": values.get("basis") or values.get("decided_by"), "bands": bands,
             "yield_target": target, "yield": _number(values.get("yield")),
+            "yield_method": method,
             "actions": [str(r.get("value")) for r in rows
                         if key(r) in ("action", "next_step", "actions") and r.get("value")],
             "notes": [str(r.get("value")) for r in rows
-                      if key(r) == "verdict_note" and r.get("value")]}
+                      if key(r) == "verdict_note" and r.get("value")], **interval}
 
 
 def _submitted_monte_carlo(rows: list[dict]) -> dict | None:

@@ -1,5 +1,7 @@
 """The result sheets of a workbook with several outputs (tolalloc.pipeline.run_outputs): the
-roll-up on the Summary and, where the joint allocation ran, its bands on the Allocation sheet.
+roll-up, the joint yield and the joint verdict on the Summary and, where the joint allocation
+ran, its bands and its quantities on the Allocation sheet (each output's own run has its own
+sheets, ``Output N Summary`` and so on: tolalloc.writer.workbook).
 
 Every number is read from the run document (:func:`tolalloc.report.outputs_to_dict`): the
 roll-up's order and verdicts from ``outputs.rollup``, each output's stack numbers from its own
@@ -23,6 +25,8 @@ ROLLUP_TABLE = "Roll-up"
 JOINT_TABLE = "Joint yield"
 BANDS_TABLE = "Bands"
 WINDOWS_TABLE = "Windows"
+JOINT_VERDICT_TABLE = "Joint verdict"
+JOINT_ALLOCATION_TABLE = "Joint allocation"
 
 ROLLUP_COLUMNS = (
     Column("Output", 16), Column("Verdict as submitted", 10), Column("Verdict allocated", 10),
@@ -35,7 +39,7 @@ ROLLUP_COLUMNS = (
     Column("Cpk", 8, "0.000"), Column("Monte Carlo yield", 12, YIELD_FORMAT),
     Column("Yield 95 % low", 12, YIELD_FORMAT), Column("Yield 95 % high", 12, YIELD_FORMAT),
     Column("Samples", 10, "#,##0"), Column("Exact yield", 12, YIELD_FORMAT),
-    Column("Outside in the joint run", 13, YIELD_FORMAT))
+    Column("Outside in the joint run", 13, YIELD_FORMAT), Column("Number", 8, "0"))
 JOINT_COLUMNS = (Column("Joint yield", 16), Column("Yield", 11, YIELD_FORMAT),
                  Column("Interval low", 11, YIELD_FORMAT),
                  Column("Interval high", 11, YIELD_FORMAT), Column("Confidence", 10, "0%"),
@@ -47,6 +51,10 @@ BANDS_COLUMNS = (Column("ID", 14), Column("Old lower [mm]", 12, MM_BAND_FORMAT),
                  Column("New width [mm]", 12, MM_BAND_FORMAT), Column("Cost", 10, "0.000"),
                  Column("Locked", 8), Column("At limit", 14), Column("Kept", 8),
                  Column("Why kept", 30))
+#: the joint verdict (document["outputs"]["joint_verdict"]) and the joint allocation's own
+#: quantities, one a row (read back by tolalloc.htmlreport.readback)
+JOINT_VERDICT_COLUMNS = (Column("Joint verdict", 16), Column("Value", 14))
+JOINT_ALLOCATION_COLUMNS = (Column("Joint allocation", 14), Column("Value", 12))
 WINDOWS_COLUMNS = (Column("Output", 16), Column("Worst case min", 12, OUTPUT_FORMAT),
                    Column("Worst case max", 12, OUTPUT_FORMAT), Column("Mean", 11, OUTPUT_FORMAT),
                    Column("Sigma", 11, OUTPUT_FORMAT),
@@ -68,8 +76,11 @@ def _bands_simulated(section: dict) -> str:
 
 
 def rollup_rows(section: dict) -> list[list]:
-    """The roll-up table's rows, worst first (the document's ``outputs.rollup`` order)."""
+    """The roll-up table's rows, worst first (the document's ``outputs.rollup`` order); the
+    last column the output's number (its place in ``outputs.runs``, from 1; its own sheets
+    are ``Output N ...``)."""
     documents = {entry["name"]: entry["document"] for entry in section["runs"]}
+    numbers = {entry["name"]: k for k, entry in enumerate(section["runs"], start=1)}
     rows = []
     for entry in section["rollup"]:
         single = documents[entry["name"]]
@@ -86,7 +97,7 @@ def rollup_rows(section: dict) -> list[list]:
                      _share(mc.get("yield")), _share(low), _share(high),
                      mc.get("samples", NOT_COMPUTED),
                      _share(None if exact is None else exact["yield"]),
-                     _share(entry["joint_failure"])])
+                     _share(entry["joint_failure"]), numbers[entry["name"]]])
     return rows
 
 
@@ -121,7 +132,10 @@ def outputs_summary_sheet(book: Book, ws: Worksheet, document: dict, provenance:
             "is the share of the joint Monte Carlo's samples outside that output's window; "
             f"'{NOT_COMPUTED}' marks a number the run did not compute. The joint yield is the "
             "share of units with every output inside its window at once; its exact value is "
-            "computed where every row is normal.", provenance, span=10)
+            "computed where every row is normal. 'Number' is the output's row on the Outputs "
+            "sheet: the sheets 'Output N Summary', 'Output N Yield', ... hold output N's own "
+            "run as the results workbook of that output alone would (its allocation the joint "
+            "one).", provenance, span=10)
     rollup = book.table(ws, ROLLUP_TABLE, HEADER_ROW, 1, ROLLUP_COLUMNS, rollup_rows(section))
     row = rollup.header_row + rollup.rows + 2
     joint_table = book.table(ws, JOINT_TABLE, row, 1, JOINT_COLUMNS, joint_rows(section))
@@ -133,7 +147,9 @@ def outputs_summary_sheet(book: Book, ws: Worksheet, document: dict, provenance:
         wrapped(ws, row + 1, 1, 10, " ".join([joint_verdict["reason"][:1].upper()
                                               + joint_verdict["reason"][1:],
                                               *joint_verdict["actions"]]), NOTE_FONT)
-        row += 3
+        table = book.table(ws, JOINT_VERDICT_TABLE, row + 3, 1, JOINT_VERDICT_COLUMNS,
+                           joint_verdict_rows(joint_verdict))
+        row = table.header_row + table.rows + 2
     allocation = section.get("allocation")
     if allocation is not None:
         book.put(ws, row, 1, "Joint allocation", font=SECTION_FONT)
@@ -144,6 +160,20 @@ def outputs_summary_sheet(book: Book, ws: Worksheet, document: dict, provenance:
         book.put(ws, row, 1, "Notes", font=SECTION_FONT)
         for offset, text in enumerate(notes, start=1):
             wrapped(ws, row + offset, 1, 10, text, NOTE_FONT)
+
+
+def joint_verdict_rows(verdict: dict) -> list[list]:
+    """The joint verdict's quantities: status, what decided it, of which bands, the yield it
+    judged with its interval, the target, the reason and each next step and note."""
+    low, high = verdict.get("yield_ci95") or (None, None)
+    return ([["Status", verdict["status"]], ["Decided by", verdict["basis"]],
+             ["Bands", verdict["bands"]], ["Yield method", verdict.get("yield_method") or ""],
+             ["Yield", _share(verdict.get("yield"))], ["Yield 95 % low", _share(low)],
+             ["Yield 95 % high", _share(high)],
+             ["Yield target", _share(verdict["yield_target"])],
+             ["Reason", verdict["reason"]]]
+            + [["Next step", action] for action in verdict.get("actions") or ()]
+            + [["Verdict note", note] for note in verdict.get("notes") or ()])
 
 
 def _headline(joint: dict) -> str:
@@ -187,6 +217,21 @@ def outputs_allocation_sheet(book: Book, ws: Worksheet, document: dict, provenan
             f"{allocation['status']}", f"{allocation['message']} {explanation}", provenance,
             span=10)
     bands = book.table(ws, BANDS_TABLE, HEADER_ROW, 1, BANDS_COLUMNS, band_rows(allocation))
+    row = bands.header_row + bands.rows + 2
     if optimal and allocation["outputs"]:
-        book.table(ws, WINDOWS_TABLE, bands.header_row + bands.rows + 2, 1, WINDOWS_COLUMNS,
-                   window_rows(allocation))
+        windows = book.table(ws, WINDOWS_TABLE, row, 1, WINDOWS_COLUMNS,
+                             window_rows(allocation))
+        row = windows.header_row + windows.rows + 2
+    book.table(ws, JOINT_ALLOCATION_TABLE, row, 1, JOINT_ALLOCATION_COLUMNS,
+               allocation_rows(allocation))
+
+
+def allocation_rows(allocation: dict) -> list[list]:
+    """The joint allocation's own quantities: method, criterion, status, cost, solver, the
+    message and each attempt."""
+    cost = allocation.get("cost")
+    return ([["Method", allocation["method"]], ["Criterion", allocation["criterion"]],
+             ["Status", allocation["status"]],
+             ["Cost", NOT_COMPUTED if cost is None else cost],
+             ["Solver", allocation.get("solver") or ""], ["Message", allocation["message"]]]
+            + [["Attempt", attempt] for attempt in allocation.get("attempts") or ()])

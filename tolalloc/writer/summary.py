@@ -13,15 +13,13 @@ from openpyxl.worksheet.worksheet import Worksheet
 
 from ..formatting import percent_format
 from ..results import RunResult
+from ..schema import YIELD_METHOD_WORDS
 from ..sheets import (DATE_FORMAT, FACTOR_FORMAT, HEADER_ROW, OUTPUT_FORMAT, SECTION_FONT, Book,
                       Column, heading, wrapped)
 from .common import (ALLOCATED, TOP_CONTRIBUTORS, WORKBOOK, allocation_ran, allocation_succeeded,
                      fmt, page_beside, simulated_bands, yield_statement)
 from .live import band_table_and_results
 
-#: a verdict's yield_method in words
-YIELD_METHODS = {"monte-carlo": "Monte Carlo", "staggered monte-carlo": "staggered Monte Carlo",
-                 "exact": "exact convolution"}
 #: the verdict's colours (Excel's Good, Neutral and Bad cell styles)
 VERDICT_FILLS = {"pass": PatternFill("solid", start_color="C6EFCE"),
                  "at-risk": PatternFill("solid", start_color="FFEB9C"),
@@ -50,12 +48,17 @@ def _verdict_rows(add, section: str, prefix: str, verdict: dict) -> None:
     if value is not None:
         method = verdict.get("yield_method")
         add(section, name("Yield"), value, "",
-            f"{bands}, {YIELD_METHODS.get(method, method)}: "
+            f"{bands}, {YIELD_METHOD_WORDS.get(method, method)}: "
             + yield_statement(value, verdict.get("yield_ci95"), 0 if value == 1.0 else None,
                               None), percent_format(value))
     if not prefix:
         add(section, "Yield target", verdict["yield_target"], "", "Settings yield_target",
             percent_format(verdict["yield_target"]))
+    low, high = verdict.get("yield_ci95") or (None, None)
+    if low is not None and high is not None:  # the interval of the yield the verdict judged
+        add(section, name("Verdict yield 95 % low"), low, "", bands, percent_format(low))
+        add(section, name("Verdict yield 95 % high"), high, "", bands,
+            percent_format(high))
     for action in verdict.get("actions") or ():
         add(section, name("Next step"), action)
     for note in verdict.get("notes") or ():

@@ -15,7 +15,7 @@ from .. import report
 from ..errors import OutputError
 from ..iotools import file_sha256
 from ..results import OutputsRunResult, RunResult
-from ..schema import CONTRIBUTORS_SHEET, RARE_YIELD_SHEET, SOBOL_SHEET, normalise
+from ..schema import CONTRIBUTORS_SHEET, OUTPUT_SHEET, RARE_YIELD_SHEET, SOBOL_SHEET, normalise
 from ..sheets import Book, TableLocation, collector_paused, release
 from ..xlsxio import (CellKey, check_output_path, default_output_path, load_for_update,
                       replace_in_place, save_workbook)
@@ -109,7 +109,9 @@ def write_outputs_results(result: OutputsRunResult, output: Path | None = None, 
                           document: dict | None = None) -> WriteReport:
     """Write the results of a run with several outputs into a copy of its input workbook:
     the roll-up and joint yield on the Summary and, where the joint allocation ran, its bands
-    on the Allocation sheet (tolalloc.writer.outputs). Paths, in-place mode, replacing an
+    on the Allocation sheet (tolalloc.writer.outputs); then output N's own run (N its row on
+    the Outputs sheet) on the sheets ``Output N Summary``, ``Output N Allocation``, ... as the
+    results workbook of that output alone (:func:`write_results`) has them. Paths, in-place mode, replacing an
     earlier run's sheets and the errors are those of :func:`write_results`; ``document`` is
     :func:`tolalloc.report.outputs_to_dict` of ``result`` by default."""
     source, target, moment = _target(result.project, output, in_place, overwrite, now)
@@ -127,6 +129,20 @@ def write_outputs_results(result: OutputsRunResult, output: Path | None = None, 
                 sheet = loaded.workbook.create_sheet(names[ALLOCATION_SHEET])
                 outputs_allocation_sheet(book, sheet, document, provenance)
                 written.append(sheet.title)
+            runs = document["outputs"]["runs"]
+            own = [_output_sheet_names(loaded.workbook, number)
+                   for number in range(1, len(runs) + 1)]
+            for (name, single), entry, titles in zip(result.outputs, runs, own):
+                if entry["name"] != name:
+                    raise OutputError(f"The document's output {entry['name']!r} is not the "
+                                      f"run's {name!r}; write the run's own document.")
+                sheet = loaded.workbook.create_sheet(titles[SUMMARY_SHEET])
+                written.append(sheet.title)
+                written += _result_sheets(book, loaded.workbook, single, entry["document"],
+                                          titles, provenance)
+                summary_sheet(book, sheet, single, entry["document"], source, moment,
+                              _document_notes(entry["document"]), provenance,
+                              live=allocation_ran(entry["document"]) is None)
             notes.append(_rewritten_note(written, contributors=False))
             outputs_summary_sheet(book, summary, document, provenance, notes)
             backup = _save(loaded, book, summary, written, source, target, in_place)
@@ -177,11 +193,16 @@ def _replace_earlier(loaded, document: dict, in_place: bool,
         raise OutputError("--in-place would drop or alter parts of the workbook itself: "
                           + " ".join(losses) + " Write a copy with -o instead, or pass --force "
                           "to accept (a backup is kept).")
-    notes = (losses + [f"Error: {e}" for e in document.get("errors", [])]
-             + [f"Warning: {w}" for w in document.get("warnings", [])])
+    notes = losses + _document_notes(document)
     for title in previous:
         loaded.workbook.remove(loaded.workbook[title])
     return losses, notes
+
+
+def _document_notes(document: dict) -> list[str]:
+    """The document's errors and warnings as the Summary's notes say them."""
+    return ([f"Error: {e}" for e in document.get("errors", [])]
+            + [f"Warning: {w}" for w in document.get("warnings", [])])
 
 
 def _provenance(source: Path, document: dict, moment: datetime) -> str:
@@ -231,28 +252,8 @@ def _write(loaded, result: RunResult, source: Path, target: Path, document: dict
     provenance = _provenance(source, document, moment)
     allocation = allocation_ran(document)
     summary = loaded.workbook.create_sheet(names[SUMMARY_SHEET])
-    written = [summary.title]
-    if allocation is not None:
-        sheet = loaded.workbook.create_sheet(names[ALLOCATION_SHEET])
-        allocation_sheet(book, sheet, result, document, provenance)
-        written.append(sheet.title)
-    if document.get("monte_carlo") is not None:
-        sheet = loaded.workbook.create_sheet(names[YIELD_SHEET])
-        yield_sheet(book, sheet, document, provenance)
-        written.append(sheet.title)
-    sheet = loaded.workbook.create_sheet(names[SENSITIVITY_SHEET])
-    sensitivity_sheet(book, sheet, document, provenance, simulated_bands(result, document))
-    written.append(sheet.title)
-    for key, name, write in (("rare_yield", RARE_YIELD_SHEET, rare_yield_sheet),
-                             ("sensitivity", SOBOL_SHEET, sobol_sheet)):
-        if document.get(key) is not None:
-            sheet = loaded.workbook.create_sheet(names[name])
-            write(book, sheet, document, provenance)
-            written.append(sheet.title)
-    if document.get("profile") is not None:
-        sheet = loaded.workbook.create_sheet(names[PROFILE_SHEET])
-        profile_sheet(book, sheet, document["profile"], provenance)
-        written.append(sheet.title)
+    written = [summary.title] + _result_sheets(book, loaded.workbook, result, document, names,
+                                               provenance)
     notes.append(_rewritten_note(written))
     summary_sheet(book, summary, result, document, source, moment, notes, provenance,
                   live=allocation is None)
@@ -260,6 +261,33 @@ def _write(loaded, result: RunResult, source: Path, target: Path, document: dict
     backup = _save(loaded, book, summary, written, source, target, in_place)
     return WriteReport(target, losses, notes, backup, tuple(written), output_columns,
                        tuple(book.tables), dict(book.live), dict(book.cached))
+
+
+def _result_sheets(book: Book, workbook, result: RunResult, document: dict,
+                   names: dict[str, str], provenance: str) -> list[str]:
+    """The result sheets of one run after its Summary (their ``names``), in order: the
+    allocation, the yield, the sensitivity, the rare yield, the Sobol indices, the profile;
+    the titles written."""
+    written = []
+
+    def sheet(name: str) -> Worksheet:
+        ws = workbook.create_sheet(names[name])
+        written.append(ws.title)
+        return ws
+
+    if allocation_ran(document) is not None:
+        allocation_sheet(book, sheet(ALLOCATION_SHEET), result, document, provenance)
+    if document.get("monte_carlo") is not None:
+        yield_sheet(book, sheet(YIELD_SHEET), document, provenance)
+    sensitivity_sheet(book, sheet(SENSITIVITY_SHEET), document, provenance,
+                      simulated_bands(result, document))
+    for key, name, write in (("rare_yield", RARE_YIELD_SHEET, rare_yield_sheet),
+                             ("sensitivity", SOBOL_SHEET, sobol_sheet)):
+        if document.get(key) is not None:
+            write(book, sheet(name), document, provenance)
+    if document.get("profile") is not None:
+        profile_sheet(book, sheet(PROFILE_SHEET), document["profile"], provenance)
+    return written
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,6 +319,19 @@ def _record_result_sheets(workbook, titles: list[str]) -> None:
         if prop.name == RESULT_SHEETS_PROPERTY:
             props.props.remove(prop)
     props.append(StringProperty(name=RESULT_SHEETS_PROPERTY, value=json.dumps(titles)))
+
+
+def _output_sheet_names(workbook, number: int) -> dict[str, str]:
+    """The titles of output ``number``'s own result sheets (tolalloc.schema.OUTPUT_SHEET);
+    an OutputError where the workbook has a sheet of that title (a report reads them by it)."""
+    titles = {name: OUTPUT_SHEET.format(number=number, sheet=name) for name in RESULT_SHEETS}
+    taken = {normalise(t): t for t in workbook.sheetnames}
+    clash = [taken[normalise(t)] for t in titles.values() if normalise(t) in taken]
+    if clash:
+        raise OutputError(f"The workbook has a sheet '{clash[0]}': the results of output "
+                          f"{number} (its row on the Outputs sheet) are written on the sheets "
+                          f"'{titles[SUMMARY_SHEET]}', ... Rename that sheet and run again.")
+    return titles
 
 
 def _sheet_names(workbook, document: dict) -> dict[str, str]:
