@@ -275,3 +275,40 @@ def test_the_joint_verdict_is_on_the_summary(tmp_path, capsys):
     heading = texts.index(f"Joint verdict: {verdict['status'].upper()}")
     reason = verdict["reason"][:1].upper() + verdict["reason"][1:]
     assert texts[heading + 1] == " ".join([reason, *verdict["actions"]])
+
+
+@pytest.mark.skipif(not soffice_available(), reason="LibreOffice (soffice) is not installed")
+def test_libreoffice_recalculates_each_outputs_own_sheets(book, tmp_path):
+    from tolalloc import api
+
+    path = outputs_book(book, "least-cost")
+    result = api.load(path).run_outputs()
+    written = result.write(tmp_path / "out.xlsx")
+    document = result.to_dict()
+    values = recalculated_values(written.path, tmp_path / "lo")
+    # each output's own sheets hold live formulas (its Allocation's stack of the new bands):
+    # LibreOffice recalculates every one to the value tolalloc cached
+    own = {cell: value for cell, value in written.cached.items()
+           if cell[0].startswith("Output ")}
+    assert {cell[0] for cell in own} >= {"Output 1 Allocation", "Output 2 Allocation"}
+    for cell, value in own.items():
+        if isinstance(value, float):
+            assert values[cell] == pytest.approx(value, rel=1e-9, abs=1e-9), cell
+        else:
+            assert values.get(cell, "") == value, cell
+    # the last live stack written is output 2's (the seal gap = H - L) on the new bands: by
+    # hand from the new bands of the joint Bands table, as in test_allocation_sheet_...
+    bands = {r["id"]: (r["lower"], r["upper"]) for r in document["outputs"]["allocation"]["rows"]}
+    cell = written.live["worst_case_max"]
+    assert cell[0] == "Output 2 Allocation"
+    assert values[cell] == pytest.approx(40 + bands["H"][1] - bands["L"][0], rel=1e-12)
+    # the joint Windows table and Joint allocation quantities as LibreOffice reads them
+    seal = document["outputs"]["allocation"]["outputs"][1]
+    assert seal["name"] == "seal gap"
+    windows_row = HEADER_ROW + 3 + 2 + 2   # the Windows header, then end play, seal gap
+    assert values[("Allocation", f"C{windows_row}")] == pytest.approx(seal["worst_case_max"],
+                                                                     rel=1e-12)
+    # the joint allocation's quantities follow the windows: Method first
+    top = windows_row + 2
+    assert values[("Allocation", f"A{top + 1}")] == "Method"
+    assert values[("Allocation", f"B{top + 1}")] == document["outputs"]["allocation"]["method"]

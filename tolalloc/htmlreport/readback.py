@@ -21,10 +21,18 @@ tool's numbers (the writer stores them). What a workbook does not hold (the verd
 writer wrote one, the exact tails, the per-stage worst-case maxima beyond their 4 significant
 digits) is absent or said in :attr:`Loaded.notes`, never guessed. The verdict of the design
 as submitted is read from a ``Verdict`` section of the Summary (quantities Status, Reason,
-Basis, Bands, Yield, Yield target, Action, Verdict note) when the workbook has one, the
+Basis, Bands, Yield, Yield target, Verdict yield 95 % low / high, Action, Verdict note;
+the yield method from the Yield row's note) when the workbook has one, the
 allocated bands' from ``Allocated verdict`` (the same quantities after "Allocated"), their
 worst cases from the Summary's workbook and allocated stacks; the workbook bands' own Monte
 Carlo from ``Yield as submitted``.
+
+The results workbook of several outputs (tolalloc.writer.outputs): the document of
+:func:`tolalloc.report.outputs_to_dict` from the Summary's Roll-up, Joint yield and Joint
+verdict tables, the Allocation sheet's joint Bands, Windows and Joint allocation tables and
+each output's own sheets (``Output N Summary``, ... read as one run's, N the roll-up's
+Number); the worst output's document at the top. What those sheets do not hold is absent and
+said in :attr:`Loaded.notes`; one without each output's own sheets is refused.
 
 Batch: the ``tolalloc batch --json`` document, a :class:`tolalloc.batch.BatchResult` (in the
 same run; every entry then has its document, or names the JSON it wrote), its summary
