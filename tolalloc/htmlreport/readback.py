@@ -57,6 +57,7 @@ batch recorded are shown with the recorded hash, never hashed again.
 from __future__ import annotations
 
 import bisect
+import copy
 import json
 import math
 import os
@@ -491,29 +492,28 @@ def _outputs_document(path: Path, grids, rollup: _Table, own: dict[int, dict],
                 "JSON document: `tolalloc run INPUT.xlsx --json > RUN.json`, then `tolalloc "
                 "report RUN.json -o REPORT.html`.")
         numbers[str(row["output"])] = int(number)
-    runs = []
+    runs, written = [], []
     for name, number in sorted(numbers.items(), key=lambda item: item[1]):
         said: list[str] = []
         document = workbook_document(own[number], said)
-        written = document.pop("_written", None)
+        written.append(document.pop("_written", None))
         notes.extend(f"Output {name}: {note}" for note in said)
-        runs.append({"name": name, "document": document, "_written": written})
+        runs.append({"name": name, "document": document})
     documents = {entry["name"]: entry["document"] for entry in runs}
     rollup_rows = [_rollup_entry(row, documents[str(row["output"])]) for row in rollup.rows]
     failures = {entry["name"]: next(r["joint_failure"] for r in rollup_rows
                                     if r["name"] == entry["name"]) for entry in runs}
     joint, joint_exact = _joint_yields(grids[SUMMARY], failures)
     worst = rollup_rows[0]["name"]
-    document = json.loads(json.dumps(documents[worst]))  # a copy: the worst output's own
-    said = _summary_notes(grids[SUMMARY])
-    own_said = ([f"Error: {e}" for e in document["errors"]]
-                + [f"Warning: {w}" for w in document["warnings"]])
-    run_warnings = [text[len("Warning: "):] for text in said[len(own_said):]
-                    if text.startswith("Warning: ")] if said[:len(own_said)] == own_said else []
-    document["warnings"] = document["warnings"] + run_warnings
-    document["_written"] = runs[0].pop("_written")
-    for entry in runs[1:]:
-        entry.pop("_written")
+    document = copy.deepcopy(documents[worst])
+    # the Summary's warnings: the worst output's own, then the run's (outputs_to_dict)
+    said = [text[len("Warning: "):] for text in _summary_notes(grids[SUMMARY])
+            if text.startswith("Warning: ")]
+    own_warnings = document["warnings"]
+    run_warnings = (said[len(own_warnings):] if said[:len(own_warnings)] == own_warnings
+                    else [text for text in said if text not in own_warnings])
+    document["warnings"] = own_warnings + run_warnings
+    document["_written"] = written[0]
     document["outputs"] = {"rollup": rollup_rows, "joint": joint, "joint_exact": joint_exact,
                            "joint_verdict": _joint_verdict(grids[SUMMARY]),
                            "allocation": _joint_allocation(grids[ALLOCATION]),
@@ -540,7 +540,7 @@ def _rollup_entry(row: dict, document: dict) -> dict:
     judged from the output's own Summary (tolalloc.verdict.rollup: the verdict's yield)."""
     verdict = document.get("verdict") or {}
     allocated_status = _status(row.get("verdict_allocated"))
-    allocated = document.get("allocated_verdict") or {} if allocated_status else {}
+    allocated = (document.get("allocated_verdict") or {}) if allocated_status else {}
     unit = row.get("unit")
     return {"name": str(row["output"]), "unit": None if unit in (None, "") else str(unit),
             "lower_limit": _number(row.get("lower_limit")),
