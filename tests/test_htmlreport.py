@@ -228,6 +228,11 @@ def test_workbook_read_back_equals_the_json_document(runs, name):
     # the Summary's Verdict section: status, the sentence that says why, what decided it
     for key in ("status", "reason", "basis"):
         assert back["verdict"][key] == document["verdict"][key], key
+    # the yield it judged with its 95 % interval (the Verdict yield 95 % low / high rows) and
+    # how it was computed (the Yield row's note)
+    for path in ("verdict.yield", "verdict.yield_ci95.0", "verdict.yield_ci95.1"):
+        same(resolve(back, path), resolve(document, path), path)
+    assert back["verdict"]["yield_method"] == document["verdict"]["yield_method"] is not None
     assert loaded.files[0].sha256 is not None
 
 
