@@ -25,7 +25,8 @@ SOBOL_SHEET = "Sobol"
 OUTPUT_SHEET = "Output {number} {sheet}"
 #: a verdict's yield_method in words (the Summary's verdict Yield note, read back by
 #: tolalloc.htmlreport.readback)
-YIELD_METHOD_WORDS = {"monte-carlo": "Monte Carlo", "staggered monte-carlo": "staggered Monte Carlo",
+YIELD_METHOD_WORDS = {"monte-carlo": "Monte Carlo",
+                      "staggered monte-carlo": "staggered Monte Carlo",
                       "exact": "exact convolution"}
 #: correlated rows (tolalloc.correlation): one pair a row, ID, ID, rho
 CORRELATION_SHEET = "Correlation"

@@ -111,9 +111,10 @@ def write_outputs_results(result: OutputsRunResult, output: Path | None = None, 
     the roll-up and joint yield on the Summary and, where the joint allocation ran, its bands
     on the Allocation sheet (tolalloc.writer.outputs); then output N's own run (N its row on
     the Outputs sheet) on the sheets ``Output N Summary``, ``Output N Allocation``, ... as the
-    results workbook of that output alone (:func:`write_results`) has them. Paths, in-place mode, replacing an
-    earlier run's sheets and the errors are those of :func:`write_results`; ``document`` is
-    :func:`tolalloc.report.outputs_to_dict` of ``result`` by default."""
+    results workbook of that output alone (:func:`write_results`) has them. Paths, in-place
+    mode, replacing an earlier run's sheets and the errors are those of
+    :func:`write_results`; ``document`` is :func:`tolalloc.report.outputs_to_dict` of
+    ``result`` by default."""
     source, target, moment = _target(result.project, output, in_place, overwrite, now)
     document = report.outputs_to_dict(result) if document is None else document
     with collector_paused():
