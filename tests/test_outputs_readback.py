@@ -24,7 +24,9 @@ from test_htmlreport import check_numbers, number_spans
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 #: a linear stack that allocates jointly (least-cost) and a formula model that does not
 SAMPLE_FILES = {"gearbox": "gearbox-end-play-and-seal-gap.xlsx",
-                "pin": "pin-in-bore-two-gaps.xlsx"}
+                "pin": "pin-in-bore-two-gaps.xlsx", "rv": "RV-40E-121-stages.xlsx"}
+#: the runs with every output's rare-event yield (the joint failure bounds)
+RARE = {"pin"}
 
 #: what the sheets of one output's run do not hold (the single-output read-back's limits,
 #: tolalloc.htmlreport.readback): the run's provenance and reading notes, the what-if, the
@@ -45,7 +47,10 @@ ONE_OUTPUT_NOT_HELD = (
     "allocation.rows.*.width",
     *(f"contributors.*.{key}" for key in (
         "band_written", "cp", "cpk", "description", "distribution", "mean", "mean_shift",
-        "model_id", "nominal", "sensitivity_from", "supplier")))
+        "model_id", "nominal", "sensitivity_from", "supplier")),
+    # the RV model: stage 2's first contact (the JSON's own section) and the total among the
+    # stages' worst cases (the Worst case min and max are it)
+    "stage2_first_contact", "worst_case.stages.total")
 #: what the Summary and Allocation sheets of several outputs do not hold (said in the notes):
 #: the exact joint yield's share outside each window (and its sample count, 0: it draws
 #: none), the joint verdict's worst case and statistical range (a joint verdict has neither),
@@ -64,6 +69,7 @@ def _pattern(keys) -> re.Pattern:
 
 
 NOT_HELD = _pattern(SEVERAL_NOT_HELD)
+LATER_DESIGN_POINT = re.compile(r"^(.*\.)?rare_yield\.(below|above)\.design_points\.[1-9]\d*\.")
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +77,8 @@ def runs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("outputs-readback")
     found = {}
     for name, sample in SAMPLE_FILES.items():
-        result = api.load(SAMPLES / sample).run_outputs(samples=20_000, seed=3)
+        result = api.load(SAMPLES / sample).run_outputs(samples=20_000, seed=3,
+                                                        rare_yield=name in RARE or None)
         written = result.write(folder / f"{name}.results.xlsx")
         path = folder / f"{name}.json"
         path.write_text(result.to_json(), encoding="utf-8")
@@ -126,14 +133,22 @@ def test_the_workbook_rebuilds_the_run_document(runs, name):
     assert layout.problems(json.loads(json.dumps(back, default=str))) == []
     held, absent = [], []
     _compare(back, document, "", held, absent)
+    # of a rare-event side's design points the most probable is held; of several (the pin's
+    # ring of offsets, tolalloc.rare) the count of the others is read back with a note
+    assert not [k for k in held if LATER_DESIGN_POINT.match(k)]
+    assert [k for k in absent if LATER_DESIGN_POINT.match(k)] or name not in RARE
+    absent = [k for k in absent if not LATER_DESIGN_POINT.match(k)]
     # every key not rebuilt is one the workbook does not hold, named above
     assert [key for key in absent if not NOT_HELD.match(key)] == []
     # and no key named as not held is rebuilt (the list is not wider than the truth)
     assert [key for key in held if NOT_HELD.match(key)] == []
     section = document["outputs"]
-    # the gearbox has a joint yield target and allocates jointly; the pin neither
-    parts = [key for key in ("joint_verdict", "allocation") if section[key] is not None]
-    assert parts == (["joint_verdict", "allocation"] if name == "gearbox" else [])
+    # the gearbox has a joint yield target and allocates jointly; the pin and the RV
+    # stages neither; the pin has the rare-event yields of its outputs
+    parts = [key for key in ("joint_verdict", "allocation", "joint_rare")
+             if section[key] is not None]
+    assert parts == {"gearbox": ["joint_verdict", "allocation"], "pin": ["joint_rare"],
+                     "rv": []}[name]
     for key in ("rollup", "joint", "runs", *parts):
         assert any(k.startswith(f"outputs.{key}.") for k in held), key
     verdict = [f"outputs.joint_verdict.{k}" for k in ("status", "yield_target", "reason",
@@ -155,6 +170,15 @@ def test_the_workbook_rebuilds_the_run_document(runs, name):
                                 "verdict.yield", "verdict.yield_ci95.0",
                                 "verdict.yield_ci95.1"))):
         assert key in held, key
+    if name == "rv":  # each output's stage (1, 2 or total) is held
+        assert [f"outputs.rollup.{k}.stage" for k in range(3)] == \
+            [k for k in held if re.match(r"outputs\.rollup\.\d+\.stage$", k)]
+        assert {r["stage"] for r in section["rollup"]} == {"1", "2", "total"}
+    if name in RARE:  # every bound and each output's rate is held (compared above)
+        assert sorted(k for k in held if k.startswith("outputs.joint_rare.")) == sorted(
+            [f"outputs.joint_rare.{k}" for k in ("failure_low", "failure_high", "interval.0",
+                                                  "interval.1", "confidence", "worst")]
+            + [f"outputs.joint_rare.rates.{e['name']}" for e in section["runs"]])
     # the joint interval from the workbook's yield and samples alone: the Clopper-Pearson
     # interval of x = yield * n units inside every window of n (scipy's beta quantiles)
     joint = back["outputs"]["joint"]

@@ -116,7 +116,8 @@ def test_rollup_sheet_holds_the_documents_numbers(book, tmp_path, capsys):
             "Yield 95 % low": mc["yield_ci95"][0], "Yield 95 % high": mc["yield_ci95"][1],
             "Samples": mc["samples"], "Exact yield": as_cell(single["exact"]["yield"]),
             "Outside in the joint run": entry["joint_failure"],
-            "Number": 1 + [e["name"] for e in section["runs"]].index(entry["name"])})
+            "Number": 1 + [e["name"] for e in section["runs"]].index(entry["name"]),
+            "Stage": None})   # a linear output has no stage (the RV model's have theirs)
     # the Outputs sheet lists the end play first (outputs_book)
     assert [(r["Output"], r["Number"]) for r in rows] == [("seal gap", 2), ("end play", 1)]
     # by hand, workbook bands, normal rows with sigma = width / 6: end play = H - S lies in

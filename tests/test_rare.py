@@ -313,3 +313,25 @@ def test_rv_sample_importance_sampling_against_a_plain_monte_carlo_of_1e7_at_1e_
         error = 0.5 * (estimate.interval[1] - estimate.interval[0]) / rare.Z95
         z = (estimate.estimate - fraction) / math.hypot(plain_error, error)
         assert abs(z) < 4, (name, fraction, estimate.estimate, z)
+
+
+def test_a_sorm_outside_zero_one_is_none():
+    # Breitung at beta = 0.5 with two curvatures of -1.5 has a factor 1 - 0.75 ... = 0.25
+    # each: Phi(-0.5) / 0.25 = 1.23, not a probability: the asymptotic formula says nothing
+    assert rare.probability_or_none(ndtr(-0.5) / 0.25) is None
+    assert rare.probability_or_none(0.25) == 0.25
+    assert rare.tvedt(0.5, np.array([-1.5, -1.5])) is None   # 1 + 1.5 (-1.5) < 0
+
+    def by_hand(beta, kappa, count):
+        """Tvedt's three terms for ``count`` equal curvatures (module docstring)."""
+        tail, pdf = ndtr(-beta), math.exp(-beta * beta / 2) / math.sqrt(2 * math.pi)
+        at_beta = (1 + beta * kappa) ** (-count / 2)
+        at_next = (1 + (beta + 1) * kappa) ** (-count / 2)
+        at_complex = ((1 + (beta + 1j) * kappa) ** -0.5) ** count
+        return (tail * at_beta + (beta * tail - pdf) * (at_beta - at_next)
+                + (beta + 1) * (beta * tail - pdf) * (at_beta - at_complex.real))
+    # every factor positive: at kappa = -0.3 (four of them) the sum 0.68 is kept, at -0.4 it
+    # is 1.17 and refused
+    assert rare.tvedt(0.5, np.full(4, -0.3)) == pytest.approx(by_hand(0.5, -0.3, 4))
+    assert 0 < by_hand(0.5, -0.3, 4) < 1 and by_hand(0.5, -0.4, 4) > 1
+    assert rare.tvedt(0.5, np.full(4, -0.4)) is None

@@ -83,12 +83,15 @@ class Workbook:
         return self.project.notes
 
     def run_outputs(self, *, samples: int | None = None, seed: int | None = None, workers=None,
-                    executor=None):
+                    executor=None, rare_yield: bool | None = None,
+                    sobol: bool | None = None):
         """Evaluate a workbook with an Outputs sheet (``tolalloc run`` on it): the joint
         allocation where the Settings ask, each output's own run and the joint yield
-        (tolalloc.pipeline.run_outputs). Returns an :class:`OutputsResult`."""
+        (tolalloc.pipeline.run_outputs). ``rare_yield`` and ``sobol`` as :meth:`run` takes
+        them, for every output (None: the Settings keys). Returns an :class:`OutputsResult`."""
         return OutputsResult(pipeline.run_outputs(self.project, pipeline.RunOptions(
-            samples=samples, seed=seed, workers=workers, executor=executor)))
+            samples=samples, seed=seed, workers=workers, executor=executor,
+            rare_yield=rare_yield, sobol=sobol)))
 
     def run(self, *, samples: int | None = None, seed: int | None = None, progress=None,
             workers: int | None = None, executor=None, cpk_target: float | None = None,

@@ -297,7 +297,8 @@ def _run_outputs(args, book) -> int:
     with _executor(args) as parallel:
         extra = {} if parallel is None or parallel.executor is None else dict(
             executor=parallel.executor, workers=parallel.workers)
-        result = book.run_outputs(samples=args.samples, seed=args.seed, **extra)
+        result = book.run_outputs(samples=args.samples, seed=args.seed, rare_yield=args.rare,
+                                  sobol=args.sobol, **extra)
     for text in result.errors:
         print(f"tolalloc: error: {text}", file=sys.stderr)
     _print_run(args, result, _write_results(args, result), _write_report(args, result))

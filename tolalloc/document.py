@@ -146,10 +146,16 @@ class Limits(TypedDict):
     upper: Number
 
 
+class StageRange(Range, total=False):
+    #: the maximum as the results workbook's note gives it (a document read back from a
+    #: workbook, tolalloc.htmlreport.readback: 4 significant digits)
+    max_text: str | None
+
+
 class WorstCase(TypedDict, total=False):
     min: Number
     max: Number
-    stages: dict[str, Range]
+    stages: dict[str, StageRange]
 
 
 class Rss(TypedDict, total=False):

@@ -39,6 +39,11 @@ def percent(share: float, space: str = "") -> str:
     return f"{share * 100:.{percent_decimals(share)}f}{space}%"
 
 
+def ppm(share: float) -> str:
+    """A failure probability as text in parts per million, ``0.287 ppm``, ``17.1 ppm``."""
+    return f"{share * 1e6:.3g} ppm"
+
+
 def percent_to(share: float, step: float | None) -> str:
     """``share`` as a percentage to the digit ``step`` (a share: 0.001 shows 74.5%), the
     digit an interval's end is stable to; as :func:`percent` without a step, with a step that

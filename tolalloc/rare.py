@@ -264,7 +264,9 @@ class DesignPoint:
 
     u : ndarray (n,)  standard-normal coordinates;  beta = |u|
     values : contributor id -> value at the point [mm]: the worst credible unit
-    form : Phi(-beta);  breitung, hohenbichler, tvedt : SORM (None where undefined)
+    form : Phi(-beta);  breitung, hohenbichler, tvedt : SORM (None where undefined: a
+        factor 1 + beta kappa not positive, or the asymptotic formula outside [0, 1], as
+        strongly negative curvatures at a small beta give; :func:`probability_or_none`)
     curvatures : the principal curvatures there [1 / standard unit]
     """
 
@@ -310,7 +312,8 @@ def sorm(g, u: np.ndarray) -> tuple[tuple[float, ...], float | None, float | Non
 
     def product(scale: float) -> float | None:
         factors = 1.0 + scale * kappa
-        return None if np.any(factors <= 0) else base / float(np.sqrt(np.prod(factors)))
+        return (None if np.any(factors <= 0)
+                else probability_or_none(base / float(np.sqrt(np.prod(factors)))))
 
     return (tuple(float(k) for k in kappa), product(beta), product(pdf_ratio),
             tvedt(beta, kappa))
@@ -318,7 +321,8 @@ def sorm(g, u: np.ndarray) -> tuple[tuple[float, ...], float | None, float | Non
 
 def tvedt(beta: float, kappa: np.ndarray) -> float | None:
     """Tvedt's three-term SORM at reliability index beta with principal curvatures kappa
-    (module docstring); None where a real factor is not positive."""
+    (module docstring); None where a real factor is not positive or the sum is outside
+    [0, 1] (:func:`probability_or_none`)."""
     from scipy.special import ndtr
 
     kappa = np.asarray(kappa, dtype=float)
@@ -332,7 +336,14 @@ def tvedt(beta: float, kappa: np.ndarray) -> float | None:
     a1 = tail * at_beta
     a2 = (beta * tail - pdf) * (at_beta - at_next)
     a3 = (beta + 1.0) * (beta * tail - pdf) * (at_beta - at_complex)
-    return a1 + a2 + a3
+    return probability_or_none(a1 + a2 + a3)
+
+
+def probability_or_none(value: float) -> float | None:
+    """A SORM approximation where it is a probability, None outside [0, 1]: the asymptotic
+    formulas hold as beta grows; at a small beta with strongly negative curvatures (a failure
+    region curved round the origin) they leave [0, 1] and say nothing."""
+    return value if 0.0 <= value <= 1.0 else None
 
 
 def design_points(limit_state: LimitState, rng: np.random.Generator,

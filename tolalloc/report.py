@@ -5,7 +5,7 @@ import math
 
 from . import __version__, rv
 from .document import DOCUMENT_VERSION, RunDocument
-from .formatting import contribution, fixed, json_safe, percent, percent_to
+from .formatting import contribution, fixed, json_safe, percent, percent_to, ppm
 from .results import OutputsRunResult, RunResult
 from .schema import TITLE_BLOCK_KEYS
 from .verdict import judge, judge_allocated, judge_joint, rollup
@@ -211,9 +211,9 @@ def outputs_summary(result: OutputsRunResult) -> str:
         low, high = bounds.interval
         confidence = ("every side exact" if bounds.confidence == 1.0
                       else f">= {bounds.confidence:.0%}")
-        lines.append(f"  joint failure {_ppm(bounds.low)} .. {_ppm(bounds.high)} from each "
+        lines.append(f"  joint failure {ppm(bounds.low)} .. {ppm(bounds.high)} from each "
                      f"output's rare-event yield (the largest .. their sum; with their "
-                     f"intervals {_ppm(low)} .. {_ppm(high)}, {confidence}); "
+                     f"intervals {ppm(low)} .. {ppm(high)}, {confidence}); "
                      f"the largest: {bounds.worst}")
     if result.allocation is not None:
         lines.append(f"  allocation  {result.allocation.message}")
@@ -279,10 +279,6 @@ def _fmt(value: float, unit: str) -> str:
     return f"{value:.4g} {unit}"
 
 
-def _ppm(value: float) -> str:
-    return f"{value * 1e6:.3g} ppm"
-
-
 def _rare_lines(rare, bands: str) -> list[str]:
     """The rare-event yield (tolalloc.rare.RareYield): method, estimate and interval, each
     side in ppm with its interval, the design point and how the method was chosen."""
@@ -292,15 +288,15 @@ def _rare_lines(rare, bands: str) -> list[str]:
     sides = []
     for name, side in (("below lower", rare.below), ("above upper", rare.above)):
         a, b = side.interval
-        text = (f"{name} {_ppm(side.estimate)} (95 % CI {_ppm(a)} .. {_ppm(b)}, "
+        text = (f"{name} {ppm(side.estimate)} (95 % CI {ppm(a)} .. {ppm(b)}, "
                 f"{side.method}")
         if side.design_points:
             point = side.design_points[0]
-            text += f", beta {point.beta:.3f}, FORM {_ppm(point.form)}"
+            text += f", beta {point.beta:.3f}, FORM {ppm(point.form)}"
             if point.breitung is not None:
-                text += f", SORM {_ppm(point.breitung)}"
+                text += f", SORM {ppm(point.breitung)}"
             if point.tvedt is not None:
-                text += f" (Tvedt {_ppm(point.tvedt)})"
+                text += f" (Tvedt {ppm(point.tvedt)})"
         sides.append(text + (")" if side.reached else "; the interval target was not reached)"))
     lines.append("              " + "; ".join(sides))
     point = rare.design_point

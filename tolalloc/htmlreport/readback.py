@@ -516,6 +516,7 @@ def _outputs_document(path: Path, grids, rollup: _Table, own: dict[int, dict],
     document["_written"] = written[0]
     document["outputs"] = {"rollup": rollup_rows, "joint": joint, "joint_exact": joint_exact,
                            "joint_verdict": _joint_verdict(grids[SUMMARY]),
+                           "joint_rare": _joint_rare(grids[SUMMARY]),
                            "allocation": _joint_allocation(grids[ALLOCATION]),
                            "warnings": run_warnings, "runs": runs}
     section = document["outputs"]
@@ -551,7 +552,8 @@ def _rollup_entry(row: dict, document: dict) -> dict:
             "allocated_yield": allocated.get("yield") if allocated_status else None,
             "allocated_yield_method": (allocated.get("yield_method") if allocated_status
                                        else None),
-            "joint_failure": _number(row.get("outside_in_the_joint_run"))}
+            "joint_failure": _number(row.get("outside_in_the_joint_run")),
+            **({"stage": str(row["stage"])} if row.get("stage") not in (None, "") else {})}
 
 
 def _joint_yields(grid, failures: dict[str, float | None]) -> tuple[dict, dict | None]:
@@ -605,6 +607,23 @@ def _joint_verdict(grid) -> dict | None:
             "yield": _number(values.get("yield")),
             "yield_ci95": [low, high] if low is not None and high is not None else None,
             "yield_method": values.get("yield_method") or None}
+
+
+def _joint_rare(grid) -> dict | None:
+    """The Joint failure table (tolalloc.writer.outputs.joint_rare_rows)."""
+    table = _find(grid, "joint_failure", "value")
+    rows = [(str(r["joint_failure"]), r.get("value")) for r in (table.rows if table else [])
+            if r.get("joint_failure") not in (None, "")]
+    if not rows:
+        return None
+    values = {normalise(k): v for k, v in rows}
+    low, high = _number(values.get("interval_low")), _number(values.get("interval_high"))
+    return {"failure_low": _number(values.get("failure_at_least")),
+            "failure_high": _number(values.get("failure_at_most")),
+            "interval": [low, high] if low is not None and high is not None else None,
+            "confidence": _number(values.get("confidence_at_least")),
+            "worst": values.get("largest"),
+            "rates": {k[len("Rate "):]: _number(v) for k, v in rows if k.startswith("Rate ")}}
 
 
 def _joint_allocation(grid) -> dict | None:
@@ -703,18 +722,29 @@ def workbook_document(grids: dict[str, _Grid | None], notes: list[str]) -> dict:
     if at_mean_inputs:  # results written before the section existed have only the mean
         document["at_mean_inputs"] = at_mean_inputs
     stages = {}
+    maxima = {}
     for row in section("Worst case"):
         label = str(row["quantity"])
         if normalise(label) in ("worst_case_min", "worst_case_max"):
             continue
         stage = label[len("Worst case "):]
+        if stage.endswith(" max"):  # its own cell (tolalloc.writer.summary)
+            maxima[stage[:-len(" max")]] = _number(row.get("value"))
+            continue
         match = re.search(r"to\s+(-?[0-9.eE+-]+)", str(row.get("note") or ""))
         stages[stage] = {"min": _number(row.get("value")),
                          "max": float(match.group(1)) if match else None,
                          "max_text": match.group(1) if match else None}
-    if stages:
+    for stage, maximum in maxima.items():
+        if stage in stages:
+            stages[stage].update(max=maximum, max_text=None)
+    if any(s["max_text"] is not None for s in stages.values()):
         notes.append("Per-stage worst-case maxima are read from the Summary's notes, where the "
-                     "workbook gives them to 4 significant digits.")
+                     "workbook gives them to 4 significant digits (a results workbook of an "
+                     "earlier tolalloc).")
+    for entry in stages.values():
+        if entry["max_text"] is None:
+            del entry["max_text"]
     document["worst_case"] = {"min": num("Worst case min"), "max": num("Worst case max"),
                               "stages": stages}
     k = next((float(m.group(1)) for row in section("RSS")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from openpyxl.worksheet.worksheet import Worksheet
 
-from ..formatting import percent, percent_format
+from ..formatting import percent, percent_format, ppm
 from ..sheets import (HEADER_ROW, NOTE_FONT, OUTPUT_FORMAT, SECTION_FONT, YIELD_FORMAT, Book,
                       Column, Styled, heading, wrapped)
 from .common import MM_BAND_FORMAT
@@ -26,6 +26,7 @@ JOINT_TABLE = "Joint yield"
 BANDS_TABLE = "Bands"
 WINDOWS_TABLE = "Windows"
 JOINT_VERDICT_TABLE = "Joint verdict"
+JOINT_RARE_TABLE = "Joint failure"
 JOINT_ALLOCATION_TABLE = "Joint allocation"
 
 ROLLUP_COLUMNS = (
@@ -39,7 +40,8 @@ ROLLUP_COLUMNS = (
     Column("Cpk", 8, "0.000"), Column("Monte Carlo yield", 12, YIELD_FORMAT),
     Column("Yield 95 % low", 12, YIELD_FORMAT), Column("Yield 95 % high", 12, YIELD_FORMAT),
     Column("Samples", 10, "#,##0"), Column("Exact yield", 12, YIELD_FORMAT),
-    Column("Outside in the joint run", 13, YIELD_FORMAT), Column("Number", 8, "0"))
+    Column("Outside in the joint run", 13, YIELD_FORMAT), Column("Number", 8, "0"),
+    Column("Stage", 8))
 JOINT_COLUMNS = (Column("Joint yield", 16), Column("Yield", 11, YIELD_FORMAT),
                  Column("Interval low", 11, YIELD_FORMAT),
                  Column("Interval high", 11, YIELD_FORMAT), Column("Confidence", 10, "0%"),
@@ -55,6 +57,9 @@ BANDS_COLUMNS = (Column("ID", 14), Column("Old lower [mm]", 12, MM_BAND_FORMAT),
 #: quantities, one a row (read back by tolalloc.htmlreport.readback)
 JOINT_VERDICT_COLUMNS = (Column("Joint verdict", 16), Column("Value", 14))
 JOINT_ALLOCATION_COLUMNS = (Column("Joint allocation", 14), Column("Value", 12))
+#: the bounds on the joint failure rate from every output's rare-event yield
+#: (document["outputs"]["joint_rare"]), shares, one a row
+JOINT_RARE_COLUMNS = (Column("Joint failure", 22), Column("Value", 12, "0.000E+00"))
 WINDOWS_COLUMNS = (Column("Output", 16), Column("Worst case min", 12, OUTPUT_FORMAT),
                    Column("Worst case max", 12, OUTPUT_FORMAT), Column("Mean", 11, OUTPUT_FORMAT),
                    Column("Sigma", 11, OUTPUT_FORMAT),
@@ -97,7 +102,8 @@ def rollup_rows(section: dict) -> list[list]:
                      _share(mc.get("yield")), _share(low), _share(high),
                      mc.get("samples", NOT_COMPUTED),
                      _share(None if exact is None else exact["yield"]),
-                     _share(entry["joint_failure"]), numbers[entry["name"]]])
+                     _share(entry["joint_failure"]), numbers[entry["name"]],
+                     entry.get("stage") or ""])
     return rows
 
 
@@ -150,6 +156,20 @@ def outputs_summary_sheet(book: Book, ws: Worksheet, document: dict, provenance:
         table = book.table(ws, JOINT_VERDICT_TABLE, row + 3, 1, JOINT_VERDICT_COLUMNS,
                            joint_verdict_rows(joint_verdict))
         row = table.header_row + table.rows + 2
+    bounds = section.get("joint_rare")
+    if bounds is not None:
+        low, high = bounds["interval"]
+        book.put(ws, row, 1, f"Joint failure {ppm(bounds['failure_low'])} .. "
+                 f"{ppm(bounds['failure_high'])} (rare-event)", font=SECTION_FONT)
+        wrapped(ws, row + 1, 1, 10, "Bounds on the share of units with some output outside "
+                "its window, from each output's own rare-event failure rate: at least the "
+                "largest, at most their sum, whatever the outputs share; with the outputs' "
+                f"intervals {ppm(low)} .. {ppm(high)}, at a confidence of at least "
+                f"{percent(bounds['confidence'])} (Bonferroni over the sampled sides).",
+                NOTE_FONT)
+        table = book.table(ws, JOINT_RARE_TABLE, row + 3, 1, JOINT_RARE_COLUMNS,
+                           joint_rare_rows(bounds))
+        row = table.header_row + table.rows + 2
     allocation = section.get("allocation")
     if allocation is not None:
         book.put(ws, row, 1, "Joint allocation", font=SECTION_FONT)
@@ -174,6 +194,17 @@ def joint_verdict_rows(verdict: dict) -> list[list]:
              ["Reason", verdict["reason"]]]
             + [["Next step", action] for action in verdict.get("actions") or ()]
             + [["Verdict note", note] for note in verdict.get("notes") or ()])
+
+
+def joint_rare_rows(bounds: dict) -> list[list]:
+    """The joint failure bounds' quantities: the bounds, their interval and its confidence,
+    the largest output and each output's own rate."""
+    low, high = bounds["interval"]
+    return ([["Failure at least", bounds["failure_low"]],
+             ["Failure at most", bounds["failure_high"]], ["Interval low", low],
+             ["Interval high", high], ["Confidence at least", bounds["confidence"]],
+             ["Largest", bounds["worst"]]]
+            + [[f"Rate {name}", rate] for name, rate in bounds["rates"].items()])
 
 
 def _headline(joint: dict) -> str:

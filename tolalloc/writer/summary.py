@@ -229,6 +229,8 @@ def _workbook_stack_rows(add, document: dict, unit: str) -> None:
         if stage != "total":
             add("Worst case", f"Worst case {stage}", ends["min"], unit,
                 _of(WORKBOOK, f"to {fmt(ends['max'])} {unit}"), OUTPUT_FORMAT)
+            add("Worst case", f"Worst case {stage} max", ends["max"], unit, _of(WORKBOOK),
+                OUTPUT_FORMAT)
     rss = document["rss"]
     add("RSS", "RSS mean", rss["mean"], unit, _of(WORKBOOK, "the expected output"),
         OUTPUT_FORMAT)
