@@ -239,6 +239,26 @@ def chains(draw):
     return tuple(rows), lower, upper
 
 
+def test_exact_yields_within_their_error_do_not_pick_the_side():
+    # found by the property below: the output's mean about 8 sigma below the window [0,
+    # 0.125] (mean -2 x 0.03125 - 2 x 0.046875 = -0.156), both sides' exact yields ~1e-16,
+    # which differ by grid noise alone; the side is then the one of the lower Cpk
+    rows = (Contributor("r0", -0.0078125, 0.0078125, sensitivity=-2.0, distribution="normal",
+                        cp=1.0, cpk=0.5),
+            Contributor("r1", -0.0625, 0.0625, sensitivity=0.5, distribution="normal", cp=1.0),
+            Contributor("r2", 0.015625, 0.046875, sensitivity=-2.0, distribution="normal",
+                        cp=1.0),
+            Contributor("r3", 0.03125, 0.0625, sensitivity=-2.0, distribution="normal",
+                        cp=1.0))
+    result = run(Project(Settings("linear", 0.125, 0.0, "mm", yield_method="exact"), rows))
+    sides = result.shift_sides.sides
+    yields = [s.exact.yield_ for s in sides]
+    assert abs(yields[0] - yields[1]) <= sum(s.exact.error_estimate for s in sides)
+    assert result.shift_sides.basis == "cpk"
+    assert result.evaluation.statistical["cpk"] == min(s.evaluation.statistical["cpk"]
+                                                       for s in sides)
+
+
 @given(data=chains())
 @settings(max_examples=30, deadline=None)
 def test_two_sided_report_is_never_better_than_the_centred_process(data):
@@ -253,9 +273,12 @@ def test_two_sided_report_is_never_better_than_the_centred_process(data):
     grid = result.exact.error_estimate + centred.exact.error_estimate  # the method's own bound
     assert result.exact.yield_ <= centred.exact.yield_ + grid + 1e-12
     assert result.evaluation.statistical["cpk"] <= centred.evaluation.statistical["cpk"] + 1e-12
-    # and the reported side is the worse of the two by the exact yield
-    yields = [s.exact.yield_ for s in result.shift_sides.sides]
-    assert result.exact.yield_ == min(yields)
+    # and the reported side is the worse of the two by the exact yield, where they differ by
+    # more than the method's error
+    sides = result.shift_sides.sides
+    yields = [s.exact.yield_ for s in sides]
+    if max(yields) - min(yields) > sum(s.exact.error_estimate for s in sides):
+        assert result.exact.yield_ == min(yields)
 
 
 def test_both_sides_share_the_monte_carlo_stream():

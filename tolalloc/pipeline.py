@@ -89,8 +89,9 @@ def worse_side(sides: Sequence[SideResult]) -> tuple[SideResult, str]:
 
     In order, the first measure on which the sides differ decides, the lower value being
     worse: the Monte Carlo yield (both sides use the same random numbers, so the comparison
-    is paired), the exact yield, the six-sigma Cpk, the predicted yield. Where all agree the
-    +1 side is reported ('tie').
+    is paired), the exact yield (where the sides differ by more than the method's own error
+    estimates: yields of 1e-16 far outside the window differ by grid noise alone), the
+    six-sigma Cpk, the predicted yield. Where all agree the +1 side is reported ('tie').
     """
     measures = (("monte-carlo", lambda s: s.simulated_yield),
                 ("exact", lambda s: None if s.exact is None else s.exact.yield_),
@@ -99,6 +100,9 @@ def worse_side(sides: Sequence[SideResult]) -> tuple[SideResult, str]:
     for basis, measure in measures:
         values = [measure(s) for s in sides]
         if any(v is None for v in values) or len(set(values)) == 1:
+            continue
+        if basis == "exact" and (max(values) - min(values)
+                                 <= sum(s.exact.error_estimate for s in sides)):
             continue
         return min(zip(values, sides), key=lambda pair: pair[0])[1], basis
     return next(s for s in sides if s.side > 0), "tie"
