@@ -27,8 +27,10 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")  # no display; the SVG canvas is used for saving
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator, PercentFormatter  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from .formatting import LABEL_CHARACTERS, shown  # noqa: E402
 
@@ -86,7 +88,6 @@ def _tick_label(text) -> str:
 #: the metadata matplotlib writes by default, left out (no date: the same numbers give the
 #: same bytes; no creator or format block: bytes every figure would repeat)
 _NO_METADATA = {"Date": None, "Creator": None, "Format": None, "Type": None}
-_NO_PNG_METADATA = {"Software": None}
 _DECIMALS = 2   # coordinates in pt (1/72 in): 0.01 pt is far below a printer's dot
 
 _ATTRIBUTE = re.compile(r'(?<= )(d|x|y|width|height|transform)="([^"]*)"')
@@ -170,14 +171,25 @@ def _compact(svg: str) -> str:
 def _image(figure: Figure, dpi: int | None) -> str | bytes:
     """The figure as compact SVG text (:func:`_compact`), or with ``dpi`` as PNG bytes (for
     the PDF: WeasyPrint draws an SVG's thousands of paths and glyphs in Python, about 1 s of
-    CPU for the RV sample's figures, and embeds a PNG as it is), at the size it was made: no
-    ``bbox_inches='tight'``, whose measuring pass the constrained layout makes needless (it
-    already fits the labels inside the figure; matplotlib's layout pass, with drawing
-    disabled, and the one drawing pass remain)."""
+    CPU for the RV sample's figures), at the size it was made: no ``bbox_inches='tight'``,
+    whose measuring pass the constrained layout makes needless (it already fits the labels
+    inside the figure; matplotlib's layout pass, with drawing disabled, and the one drawing
+    pass remain). The PNG is RGB, without the alpha channel of matplotlib's own PNG (the
+    figure is opaque), at zlib level 1: WeasyPrint decodes every PNG and compresses it again
+    for the PDF, an RGBA one as two images (the colours and the alpha as a soft mask), so an
+    alpha channel and a tighter compression here cost CPU twice (about 0.1 s of the RV
+    sample's 0.5 s of figures and 0.05 s of WeasyPrint's writing) and leave the PDF as it
+    was."""
     with matplotlib.rc_context(_STYLE):
         if dpi is not None:
+            figure.set_dpi(dpi)
+            canvas = FigureCanvasAgg(figure)
+            canvas.draw()
+            width, height = canvas.get_width_height()
+            pixels = Image.frombuffer("RGBA", (width, height), canvas.buffer_rgba(), "raw",
+                                      "RGBA", 0, 1).convert("RGB")
             binary = io.BytesIO()
-            figure.savefig(binary, format="png", dpi=dpi, metadata=_NO_PNG_METADATA)
+            pixels.save(binary, format="png", compress_level=1)
             return binary.getvalue()
         buffer = io.StringIO()
         figure.savefig(buffer, format="svg", metadata=_NO_METADATA)
