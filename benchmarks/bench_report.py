@@ -17,8 +17,12 @@
            HTML       the page from the JSON document: matplotlib figures and the template
            PDF HTML   the page the PDF is made from (its figures as PNG, render_html(...,
                       raster=True))
-           layout     WeasyPrint parsing the page, its styles and the page layout
-           write      WeasyPrint drawing the pages and writing the PDF
+           PDF        the PDF from that page as the report writes it (write_pdf: WeasyPrint
+                      with the cyclic garbage collector paused); the report part of
+                      `--report-pdf` is PDF HTML + PDF; and write_pdf's two parts, measured
+                      alike:
+             layout   WeasyPrint parsing the page, its styles and the page layout
+             write    WeasyPrint drawing the pages and writing the PDF
          against the floor measured in the same run: WeasyPrint laying out and writing a
          trivial page (one paragraph), and matplotlib drawing one empty figure as PNG; with
          --profile, where the CPU goes (cProfile, the top functions)
@@ -51,8 +55,9 @@ from bench_batch import DESIGN, make_inputs  # noqa: E402
 from tolalloc import __version__  # noqa: E402
 from tolalloc.batch import run_batch, write_summary_files  # noqa: E402
 from tolalloc.cli import main as cli_main  # noqa: E402
-from tolalloc.htmlreport import render_html  # noqa: E402
+from tolalloc.htmlreport import render_html, write_pdf  # noqa: E402
 from tolalloc.pipeline import RunOptions  # noqa: E402
+from tolalloc.sheets import collector_paused  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NOW = datetime(2026, 1, 2, 3, 4)
@@ -97,12 +102,16 @@ def rv_cpu(source: Path, folder: Path) -> tuple[dict, int]:
     html = render_html(source, now=NOW, raster=True)
     times["pdf_html"] = time.process_time() - start
     start = time.process_time()
-    document = weasyprint.HTML(string=html).render()
-    times["layout"] = time.process_time() - start
-    start = time.process_time()
-    (folder / "rv.pdf").write_bytes(document.write_pdf())
-    times["write"] = time.process_time() - start
-    return times, len(document.pages)
+    pages = write_pdf(html, folder / "rv.pdf")
+    times["pdf"] = time.process_time() - start
+    with collector_paused():  # as write_pdf runs WeasyPrint
+        start = time.process_time()
+        document = weasyprint.HTML(string=html).render()
+        times["layout"] = time.process_time() - start
+        start = time.process_time()
+        document.write_pdf()
+        times["write"] = time.process_time() - start
+    return times, pages
 
 
 def floor_cpu() -> dict:
@@ -174,15 +183,15 @@ def main(argv=None) -> None:
                     phases.setdefault(key, []).append(value)
                 for key, value in floor_cpu().items():
                     floors.setdefault(key, []).append(value)
-            pdf = [a + b + c for a, b, c in zip(phases["pdf_html"], phases["layout"],
-                                                phases["write"])]
+            pdf = [a + b for a, b in zip(phases["pdf_html"], phases["pdf"])]
             print(f"RV sample report, {pages} A4 pages, CPU over {args.repeat} runs:")
             print(f"  pipeline (run --json)       {spread(pipeline)}")
             print(f"  HTML (figures, template)    {spread(phases['html'])}")
             print(f"  PDF: its HTML (PNG figures) {spread(phases['pdf_html'])}")
-            print(f"       WeasyPrint layout      {spread(phases['layout'])}")
-            print(f"       WeasyPrint write       {spread(phases['write'])}")
-            print(f"       total                  {spread(pdf)}")
+            print(f"       the PDF (write_pdf)    {spread(phases['pdf'])}")
+            print(f"         WeasyPrint layout    {spread(phases['layout'])}")
+            print(f"         WeasyPrint write     {spread(phases['write'])}")
+            print(f"       total (HTML + PDF)     {spread(pdf)}")
             print(f"  floor: WeasyPrint, trivial page {spread(floors['weasyprint'])}; "
                   f"matplotlib, empty figure {spread(floors['figure'])}")
             ratio = statistics.median(pdf) / statistics.median(floors["weasyprint"])
@@ -190,13 +199,17 @@ def main(argv=None) -> None:
             if args.profile:
                 profiler = cProfile.Profile()
                 profiler.enable()
-                rv_cpu(source, tmp)
+                write_pdf(render_html(source, now=NOW, raster=True), tmp / "rv.pdf")
                 profiler.disable()
                 stats = pstats.Stats(profiler, stream=sys.stdout)
                 stats.sort_stats("cumulative").print_stats(
-                    r"(htmlreport|weasyprint/(document|layout/__init__|draw/__init__|svg/__init__"
-                    r"|pdf/__init__)|matplotlib/figure)\.py:\d+\((render|_render|write_pdf|"
-                    r"_run_figures|savefig|layout_document|draw_page|draw|generate_pdf)\)")
+                    r"(htmlreport/\w+|weasyprint/(__init__|document|layout/__init__|css/__init__"
+                    r"|formatting_structure/build|layout/table|draw/__init__|pdf/__init__)"
+                    r"|tinyhtml5/parser|matplotlib/(figure|_constrained_layout)|PIL/Image)\.py:"
+                    r"\d+\((_render|write_pdf|_run_figures|_image|parse|render|"
+                    r"get_all_computed_styles|build_formatting_structure|layout_document|"
+                    r"table_layout|draw_page|generate_pdf|write_pdf|draw|do_constrained_layout|"
+                    r"save)\)")
 
 
 if __name__ == "__main__":

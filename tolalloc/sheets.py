@@ -173,12 +173,15 @@ def existing_cells(ws: Worksheet) -> Iterable[Cell]:
 
 @contextmanager
 def collector_paused() -> Iterator[None]:
-    """Pause Python's cyclic garbage collector while a workbook is loaded, built and saved.
+    """Pause Python's cyclic garbage collector while a workbook is loaded, built and saved
+    (and while WeasyPrint lays out and writes the report's PDF, tolalloc.htmlreport.render).
 
     openpyxl keeps an object per cell, and every full collection visits all of them: writing
-    20,000 rows spent 7 s of 35 s in 14 full collections. Reference counting still frees
-    everything that is not in a cycle; the cycles (a workbook and its cells) are collected
-    once the collector runs again. The collector's earlier state is restored.
+    20,000 rows spent 7 s of 35 s in 14 full collections. WeasyPrint likewise keeps an object
+    per box and computed style: the collections during the RV sample's PDF took 0.15-0.2 s of
+    its 1.1 s of layout. Reference counting still frees everything that is not in a cycle;
+    the cycles (a workbook and its cells) are collected once the collector runs again. The
+    collector's earlier state is restored.
     """
     enabled = gc.isenabled()
     gc.disable()

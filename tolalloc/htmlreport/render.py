@@ -19,6 +19,7 @@ from pathlib import Path
 from .. import __version__, capability
 from ..errors import OutputError
 from ..iotools import read_regular
+from ..sheets import collector_paused
 from ..xlsxio import check_target, write_atomic
 from . import formatting
 from .readback import Loaded, load
@@ -412,8 +413,11 @@ def write_pdf(html: str, path: str | os.PathLike) -> int:
     except (ImportError, OSError) as error:  # OSError: the Pango libraries are missing
         raise OutputError(f"The PDF needs WeasyPrint and its Pango libraries ({error}). "
                           f"{PDF_INSTALL}.") from None
-    document = weasyprint.HTML(string=html, url_fetcher=_data_only_fetcher(weasyprint)).render()
-    write_atomic(path, document.write_pdf())
+    with collector_paused():  # WeasyPrint's boxes and styles (tolalloc.sheets)
+        document = weasyprint.HTML(string=html,
+                                   url_fetcher=_data_only_fetcher(weasyprint)).render()
+        data = document.write_pdf()
+    write_atomic(path, data)
     return len(document.pages)
 
 
