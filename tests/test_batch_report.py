@@ -281,3 +281,37 @@ def test_chromium_and_the_pdf_draw_a_shared_figure_in_each_place(browser, pdf_to
     assert (int(images[1][3]), int(images[1][4])) == (960, 540)   # 200 dpi
     ratios = [int(row[4]) / int(row[3]) for row in images[1:3]]
     assert [ratio for _, ratio in drawn] == pytest.approx(ratios * 2, rel=1e-3)
+
+
+def test_an_inputs_pareto_prints_as_wide_as_its_column(pdf_tools, tmp_path):
+    """In the batch PDF an input's Pareto (a row a label) prints as wide as its half of the
+    text, not 42 mm tall as the input's histogram: its 8 pt labels print at about 6 pt (at
+    42 mm, 3 pt); so does a Pareto two inputs share (drawn from the style sheet)."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    suppliers = ROOT / "samples" / "suppliers"
+    for name, source in (("first.xlsx", "RV-40E-121-supplier-A.xlsx"),
+                         ("second.xlsx", "RV-40E-121-supplier-A.xlsx"),
+                         ("third.xlsx", "RV-40E-121-supplier-B.xlsx")):
+        shutil.copyfile(suppliers / source, folder / name)
+    out = tmp_path / "out"
+    result = run_batch([str(folder / n) for n in ("first.xlsx", "second.xlsx", "third.xlsx")],
+                       RunOptions(samples=3000), output=out)
+    write_summary_files(result, out)
+    files = write_report(out, pdf_path=tmp_path / "batch.pdf", now=NOW)
+    listing = subprocess.run(["pdfimages", "-list", str(files.pdf)], check=True,
+                             capture_output=True, text=True).stdout
+    # page num type width height color comp bpc enc interp object ID x-ppi y-ppi ...
+    images = [line.split() for line in listing.splitlines()[2:] if line.split()[2] == "image"]
+    # after the comparison (page 1): each input's histogram (made 4.8 x 2.7 in, 960 x 540
+    # pixels at 200 dpi) and Pareto (4.8 in wide, taller with its 16 rows)
+    paretos = [row for row in images if int(row[0]) > 1 and (row[3], row[4]) != ("960", "540")]
+    assert len(paretos) == 3 and len({row[10] for row in paretos}) == 2   # the copies' once
+    # a column: 49 % of the A4 text width, 210 - 2 x 13 mm (report.css .figrow, @page)
+    column_in = 0.49 * (210 - 2 * 13) / 25.4                       # 3.55 in
+    for row in paretos:
+        assert int(row[3]) == 960
+        assert int(row[12]) == pytest.approx(960 / column_in, abs=1.5)     # 270 pixels an inch
+        # a tick label drawn 8 pt tall at 200 dpi (plots._STYLE, PDF_DPI) prints at
+        # 8 x 200 / ppi pt
+        assert 8 * 200 / int(row[12]) > 5.5

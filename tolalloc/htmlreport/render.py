@@ -274,17 +274,18 @@ def _figure_size(image: str | bytes) -> tuple[float, float]:
 def _shared_figures(entries: list[dict]) -> list[dict]:
     """The figures the batch page shows more than once (inputs with the same numbers, the
     same design's profile), each to be written once in the page's style sheet: its ``class``,
-    ``image`` and ``ratio`` of height to width (the box it is shown in has its proportions);
-    each place showing it gets ``{"shared": class}`` for its figure (the figure macro of
-    _macros.j2)."""
+    ``name`` (the run's figure it is: 'pareto', ...), ``image`` and ``ratio`` of height to
+    width (the box it is shown in has its proportions); each place showing it gets
+    ``{"shared": class}`` for its figure (the figure macro of _macros.j2)."""
     runs = [e["run"] for e in entries if e["run"] is not None]
     counts = Counter(image for run in runs for image in run["figures"].values() if image)
+    names = {image: name for run in runs for name, image in run["figures"].items() if image}
     shared: dict = {}
     for image, count in counts.items():
         if count > 1:
             width, height = _figure_size(image)
-            shared[image] = {"class": f"figure-{len(shared) + 1}", "image": image,
-                             "ratio": height / width}
+            shared[image] = {"class": f"figure-{len(shared) + 1}", "name": names[image],
+                             "image": image, "ratio": height / width}
     for run in runs:
         for name, image in run["figures"].items():
             if image in shared:
