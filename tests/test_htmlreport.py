@@ -339,6 +339,50 @@ def test_a_figure_for_the_pdf_is_a_png_of_the_figures_size_at_its_dpi():
     assert (int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")) == (480, 270)
     assert png == plots.histogram([0.0, 0.25, 0.5, 0.75, 1.0], [3, 9, 7, 1], 0.1, 0.8, 0.45,
                                   0.2, "mm", "workbook", dpi=100)  # no date: the same bytes
+    # IHDR's bit depth and colour type (bytes 24, 25): 8-bit truecolour, type 2, not type 6
+    # with alpha (the PNG specification, 11.2.2): WeasyPrint writes an alpha channel into the
+    # PDF as a second image, compressed again; the figure is opaque
+    assert (png[24], png[25]) == (8, 2)
+    # every pixel as the opaque image: the corner is the figure's white background
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(png))
+    assert image.mode == "RGB" and image.getpixel((0, 0)) == (255, 255, 255)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_write_pdf_pauses_the_garbage_collector_and_restores_it(tmp_path, monkeypatch,
+                                                                enabled):
+    """write_pdf pauses Python's cyclic collector while WeasyPrint lays the page out and
+    writes it (its boxes and styles made every full collection long), then restores the
+    state it found, on or off."""
+    import gc
+
+    import weasyprint
+
+    from tolalloc.htmlreport import write_pdf
+
+    seen = []
+    render, write = weasyprint.HTML.render, weasyprint.Document.write_pdf
+
+    def watched_render(self, *args, **kwargs):
+        seen.append(gc.isenabled())
+        return render(self, *args, **kwargs)
+
+    def watched_write(self, *args, **kwargs):
+        seen.append(gc.isenabled())
+        return write(self, *args, **kwargs)
+
+    monkeypatch.setattr(weasyprint.HTML, "render", watched_render)
+    monkeypatch.setattr(weasyprint.Document, "write_pdf", watched_write)
+    before = gc.isenabled()
+    (gc.enable if enabled else gc.disable)()
+    try:
+        assert write_pdf("<p>collector</p>", tmp_path / "page.pdf") == 1
+        assert gc.isenabled() is enabled
+    finally:
+        (gc.enable if before else gc.disable)()
+    assert seen == [False, False]   # the layout and the writing
 
 
 def _numbers(text: str) -> list[float]:
