@@ -44,7 +44,7 @@ from .rare import rare_yield
 from .results import OutputsRunResult, RunResult, ShiftSides, SideResult
 from .schema import OUTPUTS_SHEET
 from .sensitivity import linear_differences, sobol
-from .stack import Stack, StackResult, analyse, unknown_shift_rows
+from .stack import Stack, StackResult, analyse, stage_rows, unknown_shift_rows
 
 
 #: a gap between the linear and the first-contact stage 2 above this share of the window
@@ -314,13 +314,6 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     warnings = []
     allocation = None
     final = stack
-    if settings.is_rv and settings.method != "none":
-        raise InputError([f"{settings.cells.get('method', 'Settings method')}: the outputs of an "
-                          f"rv-reducer model are not allocated jointly (the joint allocation is "
-                          f"linear, and stage 1's root term is not); set method to none to "
-                          f"judge the stages and the total, or allocate the total alone: a "
-                          f"workbook without the {OUTPUTS_SHEET} sheet, its window in the "
-                          "Settings"])
     if settings.method not in ("none",) + JOINT_METHODS:
         raise InputError([f"{settings.cells.get('method', 'Settings method')}: several outputs "
                           f"are allocated by one of {', '.join(JOINT_METHODS)} (one allocation "
@@ -360,6 +353,11 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                                           criterion=settings.criterion)
         if allocation.status == "optimal":
             final = allocation.allocated_stack(stack)
+        if settings.is_rv and (settings.stagger_angle > 0 or settings.max_preload is not None):
+            warnings.append("The joint allocation is of the unstaggered stages and total, as the "
+                            "allocation of one output is: stagger_angle and max_preload are not "
+                            "in it; the total's own verdict and the joint Monte Carlo count the "
+                            "allocated bands staggered.")
     started = time.time()
     limit = started + settings.max_seconds
     single = dataclasses.replace(options, seed=seed, samples=samples, deadline=(
@@ -386,8 +384,10 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
             # as its own: the workbook bands as submitted, and the allocated ones, each so
             # labelled
             alone = output_project(project, spec)
+            ids = (None if spec.stage is None
+                   else [stack.ids[j] for j in stage_rows(stack, spec.stage)])
             own = dataclasses.replace(single, allocation=allocation.for_output(
-                k, spec.lower_limit, spec.upper_limit))
+                k, spec.lower_limit, spec.upper_limit, ids))
         else:
             alone, own = output_project(plain, spec), single
         results.append((spec.name, timed(f"the run of the output {spec.name}",

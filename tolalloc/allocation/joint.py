@@ -54,10 +54,11 @@ import numpy as np
 from ..distributions import copula_factor, moments, normal_cdf
 from ..errors import AllocationError, InputError
 from ..outputs import Output, check_linear, output_stack, shared_directions
-from ..stack import Stack
+from ..stack import Stack, stage_stack
 from .conic import cost_objective, load_cvxpy
 from .diagnostics import LISTED_ROWS, fmt, window_message
-from .problem import CostTable, coverage_factor, prepare, window_size
+from .problem import (ROOT_TERM_FIXED, CostTable, coverage_factor, fixed_constants, prepare,
+                      window_size)
 from .result import CRITERIA, AllocatedRow, AllocationResult
 from .solve import (CLARABEL_OPTIONS, OSQP_OPTIONS, SOLVER_MARGIN, SolverFailure,
                     _CLARABEL_RELAXED, _SCS_OPTIONS, solve_statement)
@@ -117,11 +118,14 @@ class JointAllocation:
                 "outputs": [dataclasses.asdict(o) | {"alone": o.alone or None}
                             for o in self.outputs]}
 
-    def for_output(self, index: int, lower_limit: float, upper_limit: float) -> AllocationResult:
+    def for_output(self, index: int, lower_limit: float, upper_limit: float,
+                   ids: Sequence[str] | None = None) -> AllocationResult:
         """This allocation as output ``index`` alone sees it (its window ``lower_limit`` ..
         ``upper_limit``), the allocation its own single-output run reports: the same bands,
         that output's stack numbers and margins, its predicted yield the normal approximation
-        Phi((U - mean) / sigma) - Phi((L - mean) / sigma) as a single output's."""
+        Phi((U - mean) / sigma) - Phi((L - mean) / sigma) as a single output's. ``ids``: the
+        rows of that output's own stack, in its order (an RV stage output's run has its
+        stage's rows only), each row's band found by its ID; None: every row."""
         achieved = {}
         if self.status == "optimal":
             own = self.outputs[index]
@@ -132,9 +136,17 @@ class JointAllocation:
             achieved = dict(worst_case_min=own.worst_case_min, worst_case_max=own.worst_case_max,
                             mean=mean, sigma=sigma, predicted_yield=float(inside),
                             lower_margin=own.lower_margin, upper_margin=own.upper_margin)
+        rows = self.rows
+        if ids is not None:
+            by_id = {r.id: r for r in self.rows}
+            missing = [i for i in ids if i not in by_id]
+            if missing:
+                raise AllocationError(f"the joint allocation has no row {', '.join(missing)}; "
+                                      "allocate this stack first.")
+            rows = tuple(by_id[i] for i in ids)
         return AllocationResult(self.method, self.criterion, self.status, self.cost,
                                 f"The joint allocation of every output: {self.message}",
-                                self.rows, achieved, self.solver, self.attempts)
+                                rows, achieved, self.solver, self.attempts)
 
     def allocated_stack(self, stack: Stack) -> Stack:
         """The shared stack with the allocated bands."""
@@ -173,6 +185,12 @@ class JointProblem:
     sigma_factor: np.ndarray  # (n,) sigma per unit width
     mean_factor: np.ndarray   # (n,) mean above the lower end per unit width
     factor: np.ndarray | None  # F (n, n), None for independent rows
+    #: (K,) the RV stage-1 root term's exact worst-case min, max, mean  [output unit] and
+    #: variance  [output unit^2] in each output that holds it (stage 1, total), 0 elsewhere
+    root_min: np.ndarray
+    root_max: np.ndarray
+    root_mean: np.ndarray
+    root_var: np.ndarray
 
     def evaluate(self, lower: np.ndarray, upper: np.ndarray) -> list[dict]:
         """Each output's worst case, mean, sigma and margins for these bands (all rows)  [numpy]."""
@@ -182,11 +200,14 @@ class JointProblem:
         for k, o in enumerate(self.outputs):
             a = self.a[k]
             ends = a * (nominal + lower), a * (nominal + upper)
-            low = o.offset + float(np.sum(np.minimum(*ends)))
-            high = o.offset + float(np.sum(np.maximum(*ends)))
-            mean = o.offset + float(a @ (nominal + lower + self.mean_factor * width))
+            low = o.offset + float(np.sum(np.minimum(*ends))) + self.root_min[k]
+            high = o.offset + float(np.sum(np.maximum(*ends))) + self.root_max[k]
+            mean = (o.offset + float(a @ (nominal + lower + self.mean_factor * width))
+                    + self.root_mean[k])
             v = a * self.sigma_factor * width
-            sigma = float(np.linalg.norm(v if self.factor is None else self.factor.T @ v))
+            sigma = math.sqrt(float(np.linalg.norm(v if self.factor is None
+                                                   else self.factor.T @ v)) ** 2
+                              + self.root_var[k])
             if self.criterion == "worst-case":
                 out_low, out_high = low, high
             else:
@@ -198,8 +219,15 @@ class JointProblem:
 
 
 def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> JointProblem:
-    """The joint problem's data (module docstring); InputError for a stack it cannot take."""
-    check_linear(stack, outputs)
+    """The joint problem's data (module docstring); InputError for a stack it cannot take.
+
+    RV outputs (``Output.stage``, tolalloc.project.shared_outputs): the rows of stage 1's root
+    term are fixed, as in the allocation of one output (tolalloc.allocation.problem.prepare),
+    and the root term's exact worst case, mean and variance (:func:`~.problem.fixed_constants`
+    on the root rows alone) are constants of the outputs that hold it (stage 1 and the total);
+    every other row enters an output with its linear sensitivity there (0 outside its stage)."""
+    check_linear(stack, outputs, formulas=stack.function is None
+                 and any(o.stage is not None for o in outputs))
     if criterion not in CRITERIA:
         raise InputError([f"Settings criterion: unknown criterion {criterion!r}; use one of "
                           f"{', '.join(CRITERIA)}."])
@@ -218,8 +246,11 @@ def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> Jo
     env_high = np.array([c.upper if c.envelope_upper is None else c.envelope_upper for c in rows])
     min_width = np.array([c.min_width or 0.0 for c in rows], dtype=float)
     fixed = {}
+    root = set(stack.root_rows.tolist())
     for j, c in enumerate(rows):
-        if c.locked:
+        if j in root:
+            fixed[j] = ROOT_TERM_FIXED
+        elif c.locked:
             fixed[j] = ("locked", "locked by the user")
         elif not np.any(a[:, j] != 0):
             fixed[j] = ("zero-sensitivity", "zero sensitivity in every output")
@@ -236,12 +267,20 @@ def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> Jo
                                   and math.isfinite(o.upper_limit))
                   if criterion == "statistical" else 0.0 for o in outputs])
     factor = None if stack.correlation is None else copula_factor(stack.correlation)
+    # the root term alone (no base: each output's offset is its own), by tolalloc.stack
+    held = np.array([bool(root) and o.stage in ("total", stack.root_stage) for o in outputs])
+    constants = np.zeros((4, len(outputs)))
+    if held.any():
+        low, high, mean, variances, _ = fixed_constants(dataclasses.replace(stack, base={}),
+                                                        sorted(root))
+        constants[:, held] = np.array([[low], [high], [mean], [sum(variances.values())]])
     return JointProblem(stack, tuple(outputs), criterion, free, fixed, a, z,
                         np.array([o.lower_limit for o in outputs], dtype=float),
                         np.array([o.upper_limit for o in outputs], dtype=float),
                         np.array([window_size(o.lower_limit, o.upper_limit) for o in outputs]),
                         lower0, upper0, env_low, env_high, min_width, scale,
-                        np.array([m.sigma for m in unit]), np.array([m.mean for m in unit]), factor)
+                        np.array([m.sigma for m in unit]), np.array([m.mean for m in unit]), factor,
+                        *constants)
 
 
 def build(problem: JointProblem, mode: str, margin: float = 0.0, widths: np.ndarray | None = None):
@@ -283,25 +322,30 @@ def build(problem: JointProblem, mode: str, margin: float = 0.0, widths: np.ndar
         ends = af * (nominal[fixed_rows] + fl), af * (nominal[fixed_rows] + fu)
         base = o.offset + float(a @ (nominal[free] + env_low))  # every free row at l = env_low
         if problem.criterion == "worst-case":
-            low = (base + float(np.sum(np.minimum(*ends)))) / W + g @ lam \
-                + np.minimum(g, 0.0) @ width
-            high = (base + float(np.sum(np.maximum(*ends)))) / W + g @ lam \
-                + np.maximum(g, 0.0) @ width
+            low = (base + float(np.sum(np.minimum(*ends))) + problem.root_min[k]) / W \
+                + g @ lam + np.minimum(g, 0.0) @ width
+            high = (base + float(np.sum(np.maximum(*ends))) + problem.root_max[k]) / W \
+                + g @ lam + np.maximum(g, 0.0) @ width
         else:
             fixed_mean = float(af @ (nominal[fixed_rows] + fl
-                                     + problem.mean_factor[fixed_rows] * (fu - fl)))
+                                     + problem.mean_factor[fixed_rows] * (fu - fl))
+                               ) + problem.root_mean[k]
             mean = (base + fixed_mean) / W + g @ lam + (g * problem.mean_factor[free]) @ width
             v_fixed = np.zeros(len(nominal))
             v_fixed[fixed_rows] = af * problem.sigma_factor[fixed_rows] * (fu - fl) / W
+            # the root term's rows are independent of every other (tolalloc.project
+            # .build_stack): its sigma one more entry of the norm
             if problem.factor is None:
                 spread = cp.multiply(g * problem.sigma_factor[free], width)
-                rest = float(np.linalg.norm(v_fixed))
+                rest = math.sqrt(float(np.linalg.norm(v_fixed)) ** 2 + problem.root_var[k] / W ** 2)
                 if rest > 0:
                     spread = cp.hstack([spread, np.array([rest])])
             else:
                 scatter = np.zeros((len(nominal), m))
                 scatter[free, np.arange(m)] = g * problem.sigma_factor[free]
                 spread = problem.factor.T @ v_fixed + (problem.factor.T @ scatter) @ width
+                if problem.root_var[k] > 0:
+                    spread = cp.hstack([spread, np.array([math.sqrt(problem.root_var[k]) / W])])
             sigma = cp.norm(spread, 2)
             low, high = mean - problem.z[k] * sigma, mean + problem.z[k] * sigma
         shift = margin if t is None else t
@@ -418,8 +462,9 @@ def _alone(problem: JointProblem, k: int, widths_fixed: bool = False) -> str:
     o = problem.outputs[k]
     if problem.criterion == "statistical" and problem.factor is not None:
         return ""
-    single = prepare(output_stack(problem.stack, o), o.lower_limit, o.upper_limit,
-                     problem.criterion, o.yield_target)
+    own = (output_stack(problem.stack, o) if o.stage is None
+           else stage_stack(problem.stack, o.stage))
+    single = prepare(own, o.lower_limit, o.upper_limit, problem.criterion, o.yield_target)
     if widths_fixed:
         found = window_message(single, single.upper0 - single.lower0, False,
                                "the band widths fixed", "width fixed")

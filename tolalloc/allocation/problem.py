@@ -14,6 +14,11 @@ from ..stack import Contributor, Stack, analyse, row_directions, worst_case
 from ..units import LENGTH_UNITS
 from .result import COST_MODELS, CRITERIA, METHODS
 
+#: (at_limit, reason) of a row inside the RV model's stage-1 root term: kept at its band, its
+#: exact contribution in the fixed constants (:func:`fixed_constants`)
+ROOT_TERM_FIXED = ("root-term", "inside the stage-1 root term (not a linear contribution)")
+
+
 def coverage_factor(yield_target: float, two_sided: bool) -> float:
     """z for a yield p: Phi^-1((1 + p) / 2) two-sided, Phi^-1(p) one-sided  [1].
 
@@ -205,7 +210,7 @@ def prepare(stack: Stack, lower_limit: float, upper_limit: float, criterion: str
     flagged = np.flatnonzero((table[:, 3] <= table[:, 2]) | (a_all == 0) | (table[:, 6] > 0))
     for j in sorted(root.union(flagged.tolist())):
         if j in root:
-            fixed[j] = ("root-term", "inside the stage-1 root term (not a linear contribution)")
+            fixed[j] = ROOT_TERM_FIXED
         elif table[j, 6]:
             fixed[j] = ("locked", "locked by the user")
         elif a_all[j] == 0:
@@ -236,20 +241,8 @@ def prepare(stack: Stack, lower_limit: float, upper_limit: float, criterion: str
     sigma_factor = column([m.sigma for m in unit_moments])
     mean_factor = column([m.mean for m in unit_moments])
 
-    # the fixed rows' constants, by tolalloc.stack on the stack of the fixed rows alone
-    # (the root term holds root rows only, so it separates from the free linear rows)
-    order = sorted(fixed)
-    if order:
-        kept = _sub_stack(stack, order)
-        fixed_min, fixed_max = worst_case(kept)["total"]
-        statistics = analyse(kept, lower_limit, upper_limit)
-        fixed_mean = statistics.rss_mean
-        fixed_var_rows = {j: (r.sensitivity * r.sigma) ** 2 for j, r in zip(order, statistics.rows)}
-        fixed_span_rows = {j: abs(r.sensitivity) * stack.contributors[j].width
-                           for j, r in zip(order, statistics.rows)}
-    else:
-        fixed_min = fixed_max = fixed_mean = float(sum(stack.base.get(s, 0.0) for s in stack.stages))
-        fixed_var_rows, fixed_span_rows = {}, {}
+    fixed_min, fixed_max, fixed_mean, fixed_var_rows, fixed_span_rows = fixed_constants(
+        stack, sorted(fixed), lower_limit, upper_limit)
     two_sided = math.isfinite(lower_limit) and math.isfinite(upper_limit)
     z = coverage_factor(yield_target, two_sided) if criterion == "statistical" else 0.0
     return Problem(stack, float(lower_limit), float(upper_limit), criterion, z, yield_target,
@@ -257,6 +250,25 @@ def prepare(stack: Stack, lower_limit: float, upper_limit: float, criterion: str
                     envelope_lower, envelope_upper, min_width, scale, sigma_factor, mean_factor,
                     fixed_min, fixed_max, fixed_mean, float(sum(fixed_var_rows.values())),
                     fixed_span_rows, fixed_var_rows, CostTable.of(stack.contributors))
+
+
+def fixed_constants(stack: Stack, order: list[int], lower_limit: float = -math.inf,
+                    upper_limit: float = math.inf) -> tuple[float, float, float, dict, dict]:
+    """The constants of the rows ``order`` held at their bands, by tolalloc.stack on the
+    stack of those rows alone (exact: the root term holds root rows only, so it separates
+    from the other rows): (worst-case min, max, mean  [output unit], each row's variance
+    [output unit^2] (the root rows' variance-equivalent), each row's share of the worst-case
+    span  [output unit]), the stack's base included; every stage's base alone without rows."""
+    if not order:
+        base = float(sum(stack.base.get(s, 0.0) for s in stack.stages))
+        return base, base, base, {}, {}
+    kept = _sub_stack(stack, order)
+    fixed_min, fixed_max = worst_case(kept)["total"]
+    statistics = analyse(kept, lower_limit, upper_limit)
+    var_rows = {j: (r.sensitivity * r.sigma) ** 2 for j, r in zip(order, statistics.rows)}
+    span_rows = {j: abs(r.sensitivity) * stack.contributors[j].width
+                 for j, r in zip(order, statistics.rows)}
+    return fixed_min, fixed_max, statistics.rss_mean, var_rows, span_rows
 
 
 def _sub_stack(stack: Stack, order: list[int]) -> Stack:
