@@ -14,7 +14,7 @@ from conftest import RV_GEOMETRY
 from tolalloc import document as layout
 from tolalloc import rv
 from tolalloc.cli import main
-from tolalloc.errors import InputError, WorkbookError
+from tolalloc.errors import WorkbookError
 from tolalloc.pipeline import RunOptions, run, run_outputs
 from tolalloc.reader import read_workbook
 
@@ -279,18 +279,6 @@ def test_sensitivity_columns_of_rv_outputs_are_said_to_be_ignored(book):
     assert ("Contributors!H1: the column Sensitivity[gears] is ignored: the sensitivities of "
             "the rv-reducer output 'gears' are its stage's, from the model and the Sensitivity "
             "column; delete the column") in project.warnings
-
-
-def test_rv_outputs_are_not_allocated_jointly(book):
-    settings = [s for s in SETTINGS if s[0] != "method"] + [("method", "least-cost")]
-    project = read_workbook(rv_book(book, settings=settings))
-    with pytest.raises(InputError) as caught:
-        run_outputs(project)
-    assert caught.value.problems == [
-        f"{project.settings.cells['method']}: the outputs of an rv-reducer model are not "
-        "allocated jointly (the joint allocation is linear, and stage 1's root term is not); "
-        "set method to none to judge the stages and the total, or allocate the total alone: "
-        "a workbook without the Outputs sheet, its window in the Settings"]
 
 
 def test_the_sample_from_the_command_line(tmp_path, capsys):

@@ -15,6 +15,14 @@ w = u - l and the fixed rows' constants:
   so each output alone meets its target; the joint yield is reported separately
   (tolalloc.outputs.joint_yield).
 
+RV outputs (``Output.stage``: a stage of the rv-reducer model's staged stack, or its total):
+stage 1's root-term rows are fixed, as in the allocation of one output (``prepare``), and
+the root term's exact worst-case range, mean and variance
+(:func:`~.problem.fixed_constants` on the root rows alone) are constants of the outputs
+that hold it (stage 1, the total); a stage output's sensitivities are its stage's rows' (0
+elsewhere), so each output stays linear in the free rows. The staggered assembly is in no
+allocation.
+
 Methods: ``least-cost`` minimises sum_j C_j(w_j) (the single output's cost models,
 :func:`~.conic.cost_objective`); the positions the cost leaves open are then fixed by a second
 solve of the same statement (``place``): the widths held, sum_j G_j^2 (c_j - c0_j)^2 minimised
