@@ -166,6 +166,46 @@ def test_statistical_least_cost_each_output_inside_by_its_exact_moments(book):
     assert found.outputs[0].sigma == pytest.approx(stage1.std(), rel=0.01)
 
 
+#: windows the workbook's bands already meet (worst case gears [-0.039, 0.070], mesh
+#: [-0.276, 0.436], total [-0.336, 0.717] arcmin): centering has room to place
+ROOMY = {"gears": (-0.05, 0.1, 1), "mesh": (-0.3, 0.5, 2), "lost motion": (-0.4, 0.8, "total")}
+
+
+def output_range(name, allocated, criterion, bands):
+    """The criterion's range of one output on the allocated bands, found independently: the
+    corner enumeration (worst case) or the stage stack's exact mean -+ z sigma."""
+    if criterion == "worst-case":
+        return corners(name, bands)
+    stage = {1: "stage1", 2: "stage2", None: "total"}[STAGE[name]]
+    exact = analyse(stage_stack(allocated, stage), -math.inf, math.inf)
+    return exact.rss_mean - Z * exact.rss_sigma, exact.rss_mean + Z * exact.rss_sigma
+
+
+@pytest.mark.parametrize("method, windows", [("min-change", WINDOWS), ("centering", ROOMY)])
+@pytest.mark.parametrize("criterion", ["worst-case", "statistical"])
+def test_min_change_and_centering_meet_every_window(book, method, windows, criterion):
+    stack, outputs = shared(book, windows)
+    found = allocate_outputs(stack, outputs, method=method, criterion=criterion)
+    assert found.status == "optimal"
+    bands = bands_of(found)
+    allocated = found.allocated_stack(stack)
+    relative = []
+    for o in outputs:
+        low, high = output_range(o.name, allocated, criterion, bands)
+        size = o.upper_limit - o.lower_limit
+        assert o.lower_limit - 1e-8 * size <= low and high <= o.upper_limit + 1e-8 * size
+        relative.append(min(low - o.lower_limit, o.upper_limit - high) / size)
+    if method == "centering":
+        # the widths kept; the binding outputs are those of the smallest relative margin
+        assert [r.width for r in found.rows] == pytest.approx(
+            [hi - lo for _, _, lo, hi, *_ in ROWS], abs=1e-12)
+        assert [o.binds for o in found.outputs] == [
+            r <= min(relative) + 1e-6 for r in relative]
+        assert min(relative) > 0.05  # the room the windows leave, shared out
+    else:  # stage 1 and the total bind, as for least cost
+        assert found.outputs[0].binds and found.outputs[2].binds
+
+
 def test_infeasible_windows_name_the_binding_output(book):
     tight = {"gears": (0.0, 0.01, 1), "mesh": (-1.0, 1.0, 2), "lost motion": (-1.0, 1.0, "total")}
     stack, outputs = shared(book, tight)
