@@ -300,8 +300,9 @@ def run(project: Project, options: RunOptions | None = None) -> RunResult:
 
 def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsRunResult:
     """Evaluate a workbook with an Outputs sheet (tolalloc.outputs): with a Settings method,
-    first one allocation for every output's window at once (least-cost or min-change,
-    tolalloc.allocation.allocate_outputs); then each output's own :func:`run` on the final
+    first one allocation for every output's window at once (least-cost, min-change or
+    centering, tolalloc.allocation.allocate_outputs; an RV stage output's run gets its own
+    stage's rows of it); then each output's own :func:`run` on the final
     bands, as the workbook of that output alone would be run (one seed for all), and the
     joint yield over the shared rows (Monte Carlo, and exact where every row is normal)."""
     options = options or RunOptions()
