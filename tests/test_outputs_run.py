@@ -330,3 +330,16 @@ def test_joint_yield_target_is_read_warned_alone_and_refused_out_of_range(book):
     with pytest.raises(InputError) as caught:
         read_workbook(book("bad.xlsx", base + [("joint_yield_target", "150%")], rows))
     assert "Settings!B5: '150%' is not a fraction between 0 and 1" in str(caught.value)
+
+
+def test_no_output_fails_most_often_when_none_fails(book):
+    # each window widened by 1 mm a side, over 100 sigma of either output (sigma < 0.01 mm):
+    # no sample outside any window, so no output is named as failing most often
+    project = two_output_project(book)
+    wide = tuple(dataclasses.replace(spec, lower_limit=spec.lower_limit - 1.0,
+                                     upper_limit=spec.upper_limit + 1.0)
+                 for spec in project.outputs)
+    multi = run_outputs(dataclasses.replace(project, outputs=wide))
+    assert multi.joint.yield_ == 1.0 and multi.joint.worst is None
+    assert "fails most often: none (no sample outside any window)" in outputs_summary(multi)
+    assert outputs_to_dict(multi)["outputs"]["joint"]["worst"] is None

@@ -172,7 +172,7 @@ class JointYield:
     samples : int  (0 for the exact method)
     failures : dict name -> fraction of the samples outside that output's window (Monte
         Carlo) or 1 - P(that output inside) (exact)
-    worst : str  the output that fails most often
+    worst : str | None  the output that fails most often (None: no output ever fails)
     confidence : float  the interval's confidence (Monte Carlo)
     """
 
@@ -181,7 +181,7 @@ class JointYield:
     interval: tuple[float, float] | None
     samples: int
     failures: dict
-    worst: str
+    worst: str | None
     confidence: float | None = None
 
     def to_dict(self) -> dict:
@@ -264,7 +264,7 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
     failures = {o.name: int(k) / samples for o, k in zip(outputs, outside)}
     return JointYield("monte-carlo", inside_all / samples,
                       INTERVALS[interval](inside_all, samples, confidence), samples, failures,
-                      max(failures, key=failures.get), confidence)
+                      most_failing(failures), confidence)
 
 
 @dataclass(frozen=True)
@@ -315,6 +315,11 @@ def joint_failure_bounds(rare_yields: dict, side_confidence: float) -> JointFail
         max(rates.values()), min(1.0, sum(rates.values())),
         (max(lows), min(1.0, sum(highs))), max(0.0, 1.0 - sampled * (1.0 - side_confidence)),
         max(rates, key=rates.get), rates)
+
+
+def most_failing(failures: dict) -> str | None:
+    """The output outside its window most often, None where none is ever outside."""
+    return max(failures, key=failures.get) if any(v > 0 for v in failures.values()) else None
 
 
 def output_covariance(stack: Stack, outputs: Sequence[Output]) -> tuple[np.ndarray, np.ndarray]:
@@ -368,5 +373,5 @@ def joint_yield_normal(stack: Stack, outputs: Sequence[Output]) -> JointYield:
             maxpts=NORMAL_MAXPTS * index.size, abseps=NORMAL_ABSEPS, releps=0.0,
             lower_limit=lower[index]))
     return JointYield("normal-exact", min(max(value, 0.0), 1.0), None, 0, failures,
-                      max(failures, key=failures.get))
+                      most_failing(failures))
 

@@ -200,7 +200,8 @@ def outputs_summary(result: OutputsRunResult) -> str:
     lines = [f"{len(result.outputs)} outputs of {len(result.stack.contributors)} shared rows",
              f"  joint yield {percent(joint.yield_)} ({joint.confidence:.0%} interval "
              f"{percent(low)} .. "
-             f"{percent(high)}, {joint.samples} samples); fails most often: {joint.worst}"]
+             f"{percent(high)}, {joint.samples} samples); fails most often: "
+             f"{joint.worst or 'none (no sample outside any window)'}"]
     if result.joint_exact is not None:
         lines.append(f"  joint yield {percent(result.joint_exact.yield_)} exact (normal rows)")
     joint_verdict = judge_joint(result)

@@ -273,15 +273,15 @@ def judge_joint(result: OutputsRunResult) -> Verdict | None:
                         f"is {percent(joint.yield_)} (95 % CI {percent(low)} .. "
                         f"{percent(high)})"))
     figures = dict(yield_=joint.yield_, yield_ci95=(low, high), yield_method=joint.method)
-    tighten = (f"Tighten the rows that drive {joint.worst}, the output that fails most often "
-               "in the joint run.")
+    tighten = ((f"Tighten the rows that drive {joint.worst}, the output that fails most "
+                "often in the joint run.",) if joint.worst is not None else ())
     if low >= target:
         return Verdict("pass", f"{what}, which meets the joint yield target {percent(target)}.",
                        "monte-carlo", bands, target, **figures)
     if high < target:
         return Verdict("fail", f"{what}, below the joint yield target {percent(target)}; "
                        f"{joint.worst} fails most often.", "monte-carlo", bands, target,
-                       (tighten,), **figures)
+                       tighten, **figures)
     return Verdict("at-risk", f"{what}: the interval straddles the joint yield target "
                    f"{percent(target)}.", "monte-carlo", bands, target,
-                   ("Run more samples to decide.", tighten), **figures)
+                   ("Run more samples to decide.", *tighten), **figures)

@@ -127,7 +127,7 @@ def outputs_summary_sheet(book: Book, ws: Worksheet, document: dict, provenance:
     count = len(section["rollup"])
     joint = section["joint"]
     heading(ws, f"{count} outputs: joint yield {_headline(joint)}, fails most often: "
-            f"{joint['worst']}",
+            f"{joint['worst'] or 'none'}",
             "One row per output, worst first (verdict fail, at-risk, pass, then the lower "
             "yield; the allocated bands' verdict where the joint allocation succeeded). Each "
             "output is run as a workbook of its own, the joint allocation as its own: its "
