@@ -409,3 +409,21 @@ def test_the_command_holds_blas_to_one_thread_from_numpys_first_load():
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          env=env, check=True).stdout.split(maxsplit=1)
     assert out[0] == "1" and all(n == 1 for n in json.loads(out[1])), out
+
+
+def test_a_report_path_named_as_the_other_kind_is_refused(capsys, tmp_path):
+    # an HTML report to R.pdf (or a PDF to R.html) would be a file in the wrong format under
+    # its name: refused before the run, nothing written
+    source = tmp_path / "rv.xlsx"
+    shutil.copy(SAMPLE, source)
+    assert main(["run", str(source), "--samples", "2000", "--report",
+                 str(tmp_path / "R.pdf")]) == 2
+    assert ("'" + str(tmp_path / "R.pdf") + "' is given as the path of the HTML report "
+            "(tolalloc report -o, tolalloc run --report) but is named .pdf: write that file "
+            "with --pdf (tolalloc report) or --report-pdf (tolalloc run), or give the HTML "
+            "report a .html name.") in capsys.readouterr().err
+    assert main(["run", str(source), "--samples", "2000", "--report-pdf",
+                 str(tmp_path / "R.HTML")]) == 2
+    assert "but is named .HTML: write that file with -o (tolalloc report) or --report " \
+        "(tolalloc run)" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rv.xlsx"]

@@ -442,9 +442,9 @@ def check_report(html: str | os.PathLike | None, pdf: str | os.PathLike | None, 
     from .htmlreport import check_available, check_report_path
 
     check_available(pdf=pdf is not None)
-    for path in (html, pdf):
+    for path, kind in ((html, "html"), (pdf, "pdf")):
         if path is not None:
-            check_report_path(Path(path), source, overwrite=overwrite)
+            check_report_path(Path(path), source, overwrite=overwrite, kind=kind)
 
 
 def report(source, html: str | os.PathLike | None = None, pdf: str | os.PathLike | None = None,

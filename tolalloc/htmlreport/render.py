@@ -439,16 +439,34 @@ def _written_by_tolalloc(path: Path) -> bool:
     return b'<meta name="generator" content="tolalloc' in data[:4096]
 
 
-def check_report_path(target: str | os.PathLike, source=None, overwrite: bool = False) -> Path:
+#: the report's kinds: the suffixes a path of the other kind has, and the options that take it
+_REPORT_KINDS = {"html": ((".pdf",), "the HTML report (tolalloc report -o, tolalloc run "
+                          "--report)", "--pdf (tolalloc report) or --report-pdf (tolalloc run)"),
+                 "pdf": ((".html", ".htm"), "the PDF report (tolalloc report --pdf, tolalloc "
+                         "run --report-pdf)", "-o (tolalloc report) or --report (tolalloc run)")}
+
+
+def check_report_path(target: str | os.PathLike, source=None, overwrite: bool = False,
+                      kind: str | None = None) -> Path:
     """Check that a report may be written to ``target``; return it as a Path.
+
+    kind : 'html' or 'pdf', the report written there: a path named as the other kind (an
+        HTML report to ``R.pdf``) is refused, never written in the wrong format
 
     Raises
     ------
-    OutputError  if it is the source itself or breaks a rule of every output
-        (:func:`tolalloc.xlsxio.check_target`: a link or an existing file tolalloc did not
-        write without ``overwrite``, a folder, a pipe or device, a missing folder)
+    OutputError  if it is the source itself, is named as the other kind of report, or breaks
+        a rule of every output (:func:`tolalloc.xlsxio.check_target`: a link or an existing
+        file tolalloc did not write without ``overwrite``, a folder, a pipe or device, a
+        missing folder)
     """
     target = Path(target)
+    if kind is not None:
+        suffixes, what, other = _REPORT_KINDS[kind]
+        if target.suffix.lower() in suffixes:
+            raise OutputError(f"'{target}' is given as the path of {what} but is named "
+                              f"{target.suffix}: write that file with {other}, or give "
+                              f"{what.split(' (')[0]} a .{kind} name.")
     if isinstance(source, (str, os.PathLike)) and Path(source).exists() and target.exists() \
             and os.path.samefile(source, target):
         raise OutputError(f"The report '{target}' is the source it describes; choose another "
@@ -479,9 +497,9 @@ def write_report(source, html_path: str | os.PathLike | None = None,
     """
     if html_path is None and pdf_path is None:
         raise OutputError("Say where to write the report: an HTML path, a PDF path or both.")
-    for target in (html_path, pdf_path):
+    for target, kind in ((html_path, "html"), (pdf_path, "pdf")):
         if target is not None:
-            check_report_path(target, source, overwrite)
+            check_report_path(target, source, overwrite, kind)
     loaded = load(source, limits)
     now = now or datetime.now()  # the HTML and the PDF state the same time
     if html_path is not None:
