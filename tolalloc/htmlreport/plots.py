@@ -300,7 +300,10 @@ def pareto(labels: Sequence[str], shares: Sequence[float], title: str, what: str
         twin.spines["top"].set_color(ACCENT)
         twin.grid(False)
         ax.set_xlim(0, max(100 * max(shares, default=0) * 1.1, 1))
-        ax.set_title(title, loc="left")
+        # at the figure's left edge, not the axes': long row labels push the axes right, and
+        # a title from there ran past the figure's right edge
+        figure.suptitle(title, x=0.01, ha="left", fontsize=matplotlib.rcParams["axes.titlesize"],
+                        fontweight=matplotlib.rcParams["axes.titleweight"])
         return _image(figure, dpi)
 
 
