@@ -11,6 +11,7 @@ from scipy.integrate import quad
 from scipy.stats import norm
 
 from tolalloc import api
+from tolalloc.errors import InputError
 from tolalloc import document as layout
 from tolalloc.htmlreport import render_html
 from tolalloc.outputs import joint_failure_bounds
@@ -116,3 +117,19 @@ def test_no_bounds_without_every_outputs_rare_yield(book):
     result = api.load(path).run_outputs()
     assert result.run.joint_rare is None
     assert result.to_dict()["outputs"]["joint_rare"] is None
+
+
+def test_an_open_window_with_the_rare_yield_is_refused_before_any_work(book):
+    # the rare-event yield is of a window with both limits; an output without one is named
+    # at its cell before any output runs
+    path = book("open.xlsx", [("model", "linear"), ("samples", 2_000), ("rare_yield", "yes")],
+                [["ID", "Lower", "Upper", "Nominal", "Sensitivity[a]", "Sensitivity[b]"],
+                 ["H", -0.02, 0.02, 40.0, 1, 1]],
+                {"Outputs": [["Name", "Lower limit", "Upper limit"], ["a", 39, 41],
+                             ["b", 39, None]]})
+    with pytest.raises(InputError) as raised:
+        api.load(path).run_outputs()
+    assert raised.value.problems == [
+        "Outputs!C3: the output 'b' has no upper limit, and the rare-event yield (rare_yield) "
+        "is of a window with both: give it one, or run without the rare-event yield (--set "
+        "rare_yield=no)"]

@@ -85,6 +85,9 @@ __all__ = ["PILOT_SECONDS", "Estimate", "OutputsEstimate", "monte_carlo_runs", "
 PILOT_SECONDS = 0.25
 #: the standard-space pilot's blocks (module docstring) [points]
 STANDARD_SMALL, STANDARD_BLOCK = 512, 8192
+#: the joint Monte Carlo's blocks (tolalloc.outputs.JOINT_BLOCK) a run must exceed for its
+#: pilot to time one of them (below, a block of 1,024 samples alone: :func:`_joint_rate`)
+JOINT_PILOT_RUNS = 8
 #: bootstrap resamples of the Sobol indices' two timed pilots, and the design points of
 #: the small Sobol run before them
 BOOTSTRAP_PILOT, BOOTSTRAP_WARM_UP = (4, 24), 256
@@ -334,31 +337,33 @@ class OutputsEstimate:
         return f"{headline}: " + "; ".join(parts)
 
 
-def _joint_rate(stack: Stack, outputs, samples: int) -> tuple[float, int]:
-    """(samples per second, samples timed) of the joint Monte Carlo: one small block timed
-    twice, then one of its own block size where that takes under PILOT_SECONDS (the pilot of
-    :func:`_rate`, on the joint's own loop)."""
+def _joint_rate(stack: Stack, outputs, samples: int, **stagger) -> tuple[float, int]:
+    """(samples per second, samples timed) of the joint Monte Carlo (``stagger``: its
+    stagger_angle and max_preload): a small block timed twice, its fixed costs making the
+    estimate err long; for a run of more than JOINT_PILOT_RUNS of its own blocks, one such
+    block timed once where that takes under PILOT_SECONDS (a pilot never costs more than the
+    run it estimates)."""
     def timed(size: int) -> float:
         start = time.perf_counter()
-        joint_yield(stack, outputs, samples=size, seed=0)
+        joint_yield(stack, outputs, samples=size, seed=0, **stagger)
         return time.perf_counter() - start
 
     small = 1024
     first = min(timed(small) for _ in range(2))
-    block = min(JOINT_BLOCK, samples)
-    if block <= small or first * block / small > PILOT_SECONDS:
+    if samples <= JOINT_PILOT_RUNS * JOINT_BLOCK or first * JOINT_BLOCK / small > PILOT_SECONDS:
         return small / first, small
-    return block / min(timed(block) for _ in range(2)), block
+    return JOINT_BLOCK / timed(JOINT_BLOCK), JOINT_BLOCK
 
 
 def estimate_outputs(project: Project, *, samples: int | None = None,
                      workers: int | None = None, sobol: bool | None = None,
-                     rare_yield: bool | None = None) -> OutputsEstimate:
+                     rare_yield: bool | None = None, shared=None) -> OutputsEstimate:
     """The estimated time of a run of several outputs (:class:`OutputsEstimate`): each
     output's :func:`estimate` on its own stack and settings, the run's options for all, and
-    the joint Monte Carlo of ``samples`` over the shared rows, timed by its own pilot. Raises
-    InputError where the run itself would."""
-    stack, outputs = shared_outputs(project)
+    the joint Monte Carlo of ``samples`` over the shared rows, timed by its own pilot;
+    ``shared`` the project's (stack, outputs) where the caller has them
+    (tolalloc.project.shared_outputs). Raises InputError where the run itself would."""
+    stack, outputs = shared if shared is not None else shared_outputs(project)
     parts = []
     for spec in project.outputs:
         alone = output_project(project, spec)
@@ -366,7 +371,7 @@ def estimate_outputs(project: Project, *, samples: int | None = None,
                                           workers=workers, sobol=sobol,
                                           rare_yield=rare_yield)))
     total = int(project.settings.samples if samples is None else samples)
-    rate, pilot = _joint_rate(stack, outputs, total)
+    rate, pilot = _joint_rate(stack, outputs, total, **project.settings.joint_stagger)
     joint = Estimate(total / rate, 1, total, rate, pilot, 1, 1.0)
     return OutputsEstimate(tuple(parts), joint)
 

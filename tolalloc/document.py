@@ -532,7 +532,7 @@ class JointRare(TypedDict, total=False):
     failure_high: Share
     interval: Pair
     confidence: Share
-    worst: str
+    worst: str | None
     rates: dict[str, Share]
 
 

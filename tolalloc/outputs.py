@@ -45,8 +45,7 @@ from .distributions import RowSampler, contributor_sampling, normal_cdf
 from .errors import InputError, TimeLimitError
 from .intervals import INTERVALS
 from .rv import stagger_correction
-from .stack import (Stack, row_directions, row_moments, stage_rows, stage_stack,
-                    unknown_shift_rows)
+from .stack import Stack, row_directions, row_moments, unknown_shift_rows
 
 #: samples per block of the joint Monte Carlo, at most; and its most values (rows x samples)
 #: a block, so that the float64 block stays at 32 MB whatever the rows
@@ -206,20 +205,21 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
     """The Monte Carlo joint yield over the shared rows (module docstring); past ``deadline``
     (time.time()) it stops between blocks with TimeLimitError. Formula outputs are each
     evaluated on the same draw of the rows' values (nominal + deviation); a draw where a
-    formula has no value counts outside that output's window. RV outputs are each evaluated
-    as the stack of their stage (tolalloc.stack.stage_stack) on the same draw; with
+    formula has no value counts outside that output's window. RV outputs are each their
+    stage's (or the total's) value of the staged stack on the same draw, the value of the
+    stack of their stage (tolalloc.stack.stage_stack); with
     ``stagger_angle`` [arcmin] > 0 an RV total output is the staggered total, inside only with
     the preload within ``max_preload`` [arcmin] (None: no limit; module docstring)."""
     check_linear(stack, outputs, formulas=True)
     formulas = [o.formula for o in outputs if o.formula is not None]
-    stages = [(stage_rows(stack, o.stage), stage_stack(stack, o.stage))
-              for o in outputs if o.stage is not None]
+    # an RV output's value: its stage's of the staged stack's evaluation, which every stage
+    # and the total come from at once (the values of tolalloc.stack.stage_stack's stacks)
+    stages = [o.stage for o in outputs if o.stage is not None]
     staggered = np.array([o.stage == "total" for o in outputs]) & (stagger_angle > 0)
     if staggered.any():
         if "stage2" not in stack.stages:
             raise InputError([f"stagger_angle {stagger_angle:g} needs the rv-reducer model's "
                               "stage 2; set stagger_angle to 0"])
-        mesh = (stage_rows(stack, "stage2"), stage_stack(stack, "stage2"))
         preload_limit = math.inf if max_preload is None else max_preload
     direction = shared_directions(stack, outputs)
     plans = [contributor_sampling(c, d) for c, d in zip(stack.contributors, direction)]
@@ -247,12 +247,15 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
             x[sampler.order] = (sampler.intercepts[:, None] + sampler.slopes[:, None] * block
                                 + stack.nominal_vector()[sampler.order, None])
             with np.errstate(all="ignore"):
-                values = (np.array([f.evaluate_columns(x) for f in formulas]) if formulas else
-                          np.array([part.evaluate(x[rows].T)["total"] for rows, part in stages]))
+                if formulas:
+                    values = np.array([f.evaluate_columns(x) for f in formulas])
+                else:
+                    parts = stack.evaluate(x.T)
+                    values = np.array([parts[stage] for stage in stages])
         else:
             values = coefficients @ block.astype(float) + constants[:, None]
         if staggered.any():  # the total with stage 2 staggered, as montecarlo.simulate
-            dphi2 = mesh[1].evaluate(x[mesh[0]].T)["total"]
+            dphi2 = parts["stage2"]
             backlash, preload = stagger_correction(dphi2, stagger_angle)
             values[staggered] += backlash - dphi2
         inside = (values >= lower) & (values <= upper)
@@ -282,7 +285,7 @@ class JointFailureBounds:
     low, high : float  [1]  the bounds from the estimates
     interval : (low, high)  [1]  the bounds from the intervals
     confidence : float  [1]  at least, of ``interval``
-    worst : str  the output of the largest p_k
+    worst : str | None  the output of the largest p_k (None where every p_k is 0)
     rates : dict name -> p_k  [1]
     """
 
@@ -290,7 +293,7 @@ class JointFailureBounds:
     high: float
     interval: tuple[float, float]
     confidence: float
-    worst: str
+    worst: str | None
     rates: dict
 
     def to_dict(self) -> dict:
@@ -314,7 +317,7 @@ def joint_failure_bounds(rare_yields: dict, side_confidence: float) -> JointFail
     return JointFailureBounds(
         max(rates.values()), min(1.0, sum(rates.values())),
         (max(lows), min(1.0, sum(highs))), max(0.0, 1.0 - sampled * (1.0 - side_confidence)),
-        max(rates, key=rates.get), rates)
+        most_failing(rates), rates)
 
 
 def most_failing(failures: dict) -> str | None:

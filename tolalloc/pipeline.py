@@ -71,6 +71,8 @@ class RunOptions:
     allocation : an allocation made elsewhere (an AllocationResult over the same rows), taken
         in place of the Settings' method: one output's view of the joint allocation
         (:func:`run_outputs`), so that its run judges the bands as submitted and allocated
+    estimate : the run's time estimate made by its caller (tolalloc.budget.Estimate: one
+        output's part of :func:`run_outputs`' estimate), used in place of a new pilot
     """
 
     samples: int | None = None
@@ -82,6 +84,7 @@ class RunOptions:
     rare_yield: bool | None = None
     sobol: bool | None = None
     allocation: object = field(default=None, compare=False)
+    estimate: object = field(default=None, compare=False)
 
 
 def worse_side(sides: Sequence[SideResult]) -> tuple[SideResult, str]:
@@ -126,8 +129,9 @@ def run(project: Project, options: RunOptions | None = None) -> RunResult:
     stacks = {side: dataclasses.replace(base, shift_side=side)
               for side in ((1.0, -1.0) if unknown else (1.0,))}
     samples = options.samples if options.samples is not None else settings.samples
-    estimate = budget.estimate(settings, base, samples=samples, workers=options.workers,
-                               sobol=options.sobol, rare_yield=options.rare_yield)
+    estimate = (options.estimate if options.estimate is not None else
+                budget.estimate(settings, base, samples=samples, workers=options.workers,
+                                sobol=options.sobol, rare_yield=options.rare_yield))
     budget.enforce(estimate, settings)  # before any heavy work
     formula_analyses = {}
     if settings.is_formula:  # the true numbers of the formula (tolalloc.formula_model)
@@ -324,10 +328,21 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                           f"are allocated by one of {', '.join(JOINT_METHODS)} (one allocation "
                           f"for every window), not {settings.method}; set method to one of them "
                           "or none"])
+    rare = settings.rare_yield if options.rare_yield is None else options.rare_yield
+    open_sides = [f"{spec.cells.get(key, OUTPUTS_SHEET)}: the output '{spec.name}' has no "
+                  f"{side} limit, and the rare-event yield (rare_yield) is of a window with "
+                  "both: give it one, or run without the rare-event yield (--set rare_yield=no)"
+                  for spec in project.outputs if rare
+                  for key, side, value in (("lower_limit", "lower", spec.lower_limit),
+                                           ("upper_limit", "upper", spec.upper_limit))
+                  if not math.isfinite(value)]
+    if open_sides:
+        raise InputError(open_sides)
     # one limit for the whole run: every output's run and the joint Monte Carlo together
     # within max_seconds, estimated before any work (tolalloc.budget)
     found = budget.estimate_outputs(project, samples=samples, workers=options.workers,
-                                    sobol=options.sobol, rare_yield=options.rare_yield)
+                                    sobol=options.sobol, rare_yield=options.rare_yield,
+                                    shared=(stack, outputs))
     budget.enforce(found, settings)
     if settings.method != "none":
         allocated_outputs = outputs
@@ -370,7 +385,8 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
 
     def timed(what: str, work: Callable):
         """``work()`` under the run's one limit; past max_seconds the error names ``what``
-        and the outputs done (past the caller's own deadline, its error as raised)."""
+        and the outputs done (past the caller's own deadline, its error as raised); bad
+        input found on the way is said to be of ``what``."""
         try:
             return work()
         except TimeLimitError:
@@ -379,6 +395,10 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                 done = (f" ({', '.join(name for name, _ in results)} done)" if results
                         else "")
                 raise budget.overrun(settings, elapsed, found, f"{what}{done}") from None
+            raise
+        except InputError as error:
+            error.problems = [f"{what}: {problem}" for problem in error.problems]
+            error.args = ("\n".join(error.problems),)
             raise
 
     results: list = []
@@ -395,15 +415,15 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
                 k, spec.lower_limit, spec.upper_limit, ids))
         else:
             alone, own = output_project(plain, spec), single
+        own = dataclasses.replace(own, estimate=found.outputs[k][1])
         results.append((spec.name, timed(f"the run of the output {spec.name}",
                                          lambda: run(alone, own))))
     results = tuple(results)
     if settings.is_formula and final is not stack and settings.criterion == "statistical":
         warnings.extend(_yield_misses(project.outputs, [single for _, single in results]))
-    stagger = (dict(stagger_angle=settings.stagger_angle, max_preload=settings.max_preload)
-               if settings.is_rv else {})
     joint = timed("the joint Monte Carlo", lambda: joint_yield(
-        final, outputs, samples=samples, seed=seed, deadline=single.deadline, **stagger))
+        final, outputs, samples=samples, seed=seed, deadline=single.deadline,
+        **settings.joint_stagger))
     exact = None
     if all(c.distribution == "normal" for c in final.contributors) and not settings.is_formula \
             and not settings.is_rv:

@@ -67,6 +67,13 @@ class Settings:
     def is_rv(self) -> bool:
         return self.model == "rv-reducer"
 
+    @property
+    def joint_stagger(self) -> dict:
+        """The joint Monte Carlo's staggered assembly (tolalloc.outputs.joint_yield's
+        stagger_angle and max_preload): the RV model's, none for the others."""
+        return (dict(stagger_angle=self.stagger_angle, max_preload=self.max_preload)
+                if self.is_rv else {})
+
 
 @dataclass(frozen=True)
 class TableInfo:

@@ -215,7 +215,7 @@ def outputs_summary(result: OutputsRunResult) -> str:
         lines.append(f"  joint failure {ppm(bounds.low)} .. {ppm(bounds.high)} from each "
                      f"output's rare-event yield (the largest .. their sum; with their "
                      f"intervals {ppm(low)} .. {ppm(high)}, {confidence}); "
-                     f"the largest: {bounds.worst}")
+                     f"the largest: {bounds.worst or 'none'}")
     if result.allocation is not None:
         lines.append(f"  allocation  {result.allocation.message}")
     width = max(len(name) for name, _ in result.outputs)

@@ -622,7 +622,7 @@ def _joint_rare(grid) -> dict | None:
             "failure_high": _number(values.get("failure_at_most")),
             "interval": [low, high] if low is not None and high is not None else None,
             "confidence": _number(values.get("confidence_at_least")),
-            "worst": values.get("largest"),
+            "worst": values.get("largest") or None,
             "rates": {k[len("Rate "):]: _number(v) for k, v in rows if k.startswith("Rate ")}}
 
 

@@ -203,7 +203,7 @@ def joint_rare_rows(bounds: dict) -> list[list]:
     return ([["Failure at least", bounds["failure_low"]],
              ["Failure at most", bounds["failure_high"]], ["Interval low", low],
              ["Interval high", high], ["Confidence at least", bounds["confidence"]],
-             ["Largest", bounds["worst"]]]
+             ["Largest", bounds["worst"] or ""]]
             + [[f"Rate {name}", rate] for name, rate in bounds["rates"].items()])
 
 
