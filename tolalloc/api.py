@@ -214,9 +214,9 @@ class CheckReport:
         What the reader assumed and what it warns about (the lines ``check`` prints).
     estimate : tolalloc.budget.Estimate or tolalloc.budget.OutputsEstimate or None
         The Monte Carlo's time estimate (a pilot of one chunk at most; None when the run
-        samples nothing); for several outputs, each output's and the joint Monte Carlo's,
-        their sum held against the limit; :func:`check` refuses a run it puts over
-        ``max_seconds``.
+        samples nothing); for several outputs, each output's (a pilot each) and the joint
+        Monte Carlo's (its own pilot), their sum held against the limit; :func:`check`
+        refuses a run it puts over ``max_seconds``.
     max_seconds : float
         The time limit the estimate was held against [s].
     outputs : tuple of (str, float, float, str)
@@ -439,12 +439,10 @@ def check_report(html: str | os.PathLike | None, pdf: str | os.PathLike | None, 
     """
     if html is None and pdf is None:
         return
-    from .htmlreport import check_available, check_report_path
+    from .htmlreport import check_available, check_report_paths
 
     check_available(pdf=pdf is not None)
-    for path, kind in ((html, "html"), (pdf, "pdf")):
-        if path is not None:
-            check_report_path(Path(path), source, overwrite=overwrite, kind=kind)
+    check_report_paths(html, pdf, source, overwrite)
 
 
 def report(source, html: str | os.PathLike | None = None, pdf: str | os.PathLike | None = None,

@@ -1,10 +1,13 @@
 """Several outputs of one set of contributors: each output its own sensitivities,
 constant and window; the joint yield that every output is inside its window at once.
 
-A linear system of K outputs over n shared rows: Y_k = offset_k + sum_j a_kj (nominal_j + x_j)
-(``Output``; the shared stack carries the rows, their bands, laws and correlations). Each
-output alone is an ordinary single-output stack (:func:`output_stack`), so everything a single
-output has (statistics, Monte Carlo, exact, allocation) applies to it unchanged.
+K outputs over n shared rows (``Output``; the shared stack carries the rows, their bands,
+laws and correlations): a linear system Y_k = offset_k + sum_j a_kj (nominal_j + x_j), a
+formula model's formulas (``Output.formula``, linearised in ``sensitivities``) or the stages
+and total of the rv-reducer model (``Output.stage``). Each output alone is an ordinary
+single-output stack (:func:`output_stack`; an RV output :func:`tolalloc.stack.stage_stack`),
+so everything a single output has (statistics, Monte Carlo, exact, allocation) applies to it
+unchanged.
 
 The joint yield P(L_k <= Y_k <= U_k for every k):
 
@@ -29,7 +32,8 @@ The joint yield P(L_k <= Y_k <= U_k for every k):
 A row whose Cp / Cpk mean shift has no given direction shifts toward the side that raises
 *each* output in the single-output numbers (tolalloc.stack.row_directions), which is not one
 physical part when two outputs see it with opposite signs; the joint numbers take the side of
-the first output that uses the row, and :func:`shift_conflicts` names such rows (a warning).
+the first output that uses the row (RV outputs: the staged stack's own, a row being in one
+stage), and :func:`shift_conflicts` names such rows (a warning).
 """
 from __future__ import annotations
 
@@ -87,24 +91,36 @@ class Output:
     stage: str | None = None
 
 
-def check_linear(stack: Stack, outputs: Sequence[Output], formulas: bool = False) -> None:
-    """InputError unless the shared stack is linear (no root term, no formula, no stages) and
-    every output has one sensitivity per row and a window; with ``formulas`` the outputs may
-    be formula outputs (every one of them a formula, the stack a formula model's) or RV
-    outputs (every one of them a stage of the staged stack or its total)."""
+#: what each use of :func:`check_linear` takes besides linear outputs (formula outputs, RV
+#: stage outputs) and its refusal of the others
+USES = {
+    "exact": (False, False, "the exact joint yield needs linear outputs (sensitivities per "
+              "row, no stages, no root term, no formula model); formula and rv-reducer outputs "
+              "have the Monte Carlo joint yield"),
+    "monte-carlo": (True, True, "the outputs must all be linear, all formulas of a formula "
+                    "model or all stages (or the total) of an rv-reducer model, not a mix"),
+    "allocation": (False, True, "the joint allocation takes linear or rv-reducer outputs; "
+                   "formula outputs are allocated jointly by "
+                   "tolalloc.formula_model.allocate_outputs")}
+
+
+def check_linear(stack: Stack, outputs: Sequence[Output], use: str = "exact") -> None:
+    """InputError unless the outputs are what ``use`` (:data:`USES`) takes: linear outputs
+    of a linear stack (no root term, no formula, no stages), and for the Monte Carlo formula
+    outputs (every one a formula, the stack a formula model's), for the Monte Carlo and the
+    allocation RV outputs (every one a stage of the staged stack or its total); and every
+    output has one sensitivity per row and a window."""
+    formulas, stages, refusal = USES[use]
     problems = []
     with_formula = [o.formula is not None for o in outputs]
     with_stage = [o.stage is not None for o in outputs]
     formula_outputs = formulas and stack.function is not None and all(with_formula)
-    stage_outputs = (formulas and stack.has_stages and stack.function is None
+    stage_outputs = (stages and stack.has_stages and stack.function is None
                      and all(with_stage) and not any(with_formula))
     if not (formula_outputs or stage_outputs) and (
             stack.root_rows.size or stack.function is not None or stack.has_stages
             or any(with_formula) or any(with_stage)):
-        problems.append("several outputs need a linear stack (sensitivities per row, no stages, "
-                        "no root term, no formula model)" + (
-                            "" if formulas else "; the exact joint yield is of linear outputs, "
-                            "formula and rv-reducer outputs have the Monte Carlo joint yield"))
+        problems.append(refusal)
     if stage_outputs:
         problems += [f"output {o.name}: no stage {o.stage} in the stack (stages "
                      f"{', '.join(stack.stages)} and total)" for o in outputs
@@ -210,7 +226,7 @@ def joint_yield(stack: Stack, outputs: Sequence[Output], *, samples: int = 200_0
     stack of their stage (tolalloc.stack.stage_stack); with
     ``stagger_angle`` [arcmin] > 0 an RV total output is the staggered total, inside only with
     the preload within ``max_preload`` [arcmin] (None: no limit; module docstring)."""
-    check_linear(stack, outputs, formulas=True)
+    check_linear(stack, outputs, use="monte-carlo")
     formulas = [o.formula for o in outputs if o.formula is not None]
     # an RV output's value: its stage's of the staged stack's evaluation, which every stage
     # and the total come from at once (the values of tolalloc.stack.stage_stack's stacks)

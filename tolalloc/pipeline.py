@@ -312,7 +312,9 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
     centering, tolalloc.allocation.allocate_outputs; an RV stage output's run gets its own
     stage's rows of it); then each output's own :func:`run` on the final
     bands, as the workbook of that output alone would be run (one seed for all), and the
-    joint yield over the shared rows (Monte Carlo, and exact where every row is normal)."""
+    joint yield over the shared rows (Monte Carlo; exact where every row is normal and the
+    outputs are linear). Every output's run and the joint Monte Carlo are estimated before
+    any work and held to one max_seconds (tolalloc.budget.estimate_outputs)."""
     options = options or RunOptions()
     settings = project.settings
     stack, outputs = shared_outputs(project)
@@ -434,6 +436,16 @@ def run_outputs(project: Project, options: RunOptions | None = None) -> OutputsR
         warnings.append("The joint yield of the formula outputs is a Monte Carlo: every "
                         "output's formula evaluated on the same draw of the shared rows (no "
                         "exact joint yield for formulas).")
+    if rare and all(single.rare_yield is not None for _, single in results):
+        caveats = (["the total's rare-event yield is of the unstaggered total"]
+                   if settings.is_rv and settings.stagger_angle > 0 else []) + (
+            ["each output's rare-event yield takes its own worse side of the mean shifts of "
+             "unknown direction, the joint Monte Carlo one side for all"]
+            if unknown_shift_rows(final) else [])
+        if caveats:
+            warnings.append("The joint failure bounds from the outputs' rare-event yields are "
+                            "not of quite the model of the joint Monte Carlo: "
+                            + "; ".join(caveats) + ".")
     conflicts = shift_conflicts(final, outputs)
     if conflicts:
         warnings.append(f"{', '.join(conflicts)}: a mean shift of unknown direction (Cpk below "
@@ -463,7 +475,7 @@ def _rv_joint_warnings(project: Project, results) -> list[str]:
         found.append(f"A stage output is that stage of the reducer alone, its rows only, out of "
                      f"the {len(project.contributors)}: {', '.join(alone)}; without the "
                      "staggered assembly and the profile optimiser, which are the total's.")
-    if settings.stagger_angle > 0:
+    if settings.stagger_angle > 0 and any(s.stage == "total" for s in project.outputs):
         limit = ("" if settings.max_preload is None
                  else f", inside only with the preload within max_preload "
                       f"{settings.max_preload:g} arcmin")

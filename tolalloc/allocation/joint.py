@@ -234,8 +234,7 @@ def prepare_joint(stack: Stack, outputs: Sequence[Output], criterion: str) -> Jo
     and the root term's exact worst case, mean and variance (:func:`~.problem.fixed_constants`
     on the root rows alone) are constants of the outputs that hold it (stage 1 and the total);
     every other row enters an output with its linear sensitivity there (0 outside its stage)."""
-    check_linear(stack, outputs, formulas=stack.function is None
-                 and any(o.stage is not None for o in outputs))
+    check_linear(stack, outputs, use="allocation")
     if criterion not in CRITERIA:
         raise InputError([f"Settings criterion: unknown criterion {criterion!r}; use one of "
                           f"{', '.join(CRITERIA)}."])
@@ -515,7 +514,10 @@ def _achieved(problem: JointProblem, found: list[dict], binds: list[bool],
 
 def allocate_outputs(stack: Stack, outputs: Sequence[Output], *, method: str,
                      criterion: str = "worst-case") -> JointAllocation:
-    """Allocate the shared rows so that every output meets its window (module docstring).
+    """Allocate the shared rows so that every output meets its window (module docstring):
+    linear outputs and the rv-reducer model's stages and total (``Output.stage``, stage 1's
+    root-term rows fixed: :func:`prepare_joint`); formula outputs are allocated through this
+    by tolalloc.formula_model.allocate_outputs, re-linearised on the formulas.
 
     Returns a JointAllocation, status 'infeasible' (never raised) when the process limits
     cannot meet all windows at once; InputError for bad settings, AllocationError when every

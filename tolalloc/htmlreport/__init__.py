@@ -36,7 +36,9 @@ from __future__ import annotations
 
 from .readback import load
 from .render import (PAPERS, PDF_INSTALL, PLOT_RANGE, ReportFiles, check_available,
-                     check_report_path, render_html, write_pdf, write_report)
+                     check_report_path, check_report_paths, render_html, write_pdf,
+                     write_report)
 
-__all__ = ["write_report", "render_html", "write_pdf", "check_report_path", "check_available",
+__all__ = ["write_report", "render_html", "write_pdf", "check_report_path", "check_report_paths",
+           "check_available",
            "ReportFiles", "load", "PAPERS", "PDF_INSTALL", "PLOT_RANGE"]

@@ -413,9 +413,9 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
         with load_book(path, limits) as book:  # the checked reader: limits, existing cells
             grids = {name: _grid(book, name) for name in
                      (*RUN_SHEETS, CONSOLIDATED, "Settings")}
+            summary = _find(grids[SUMMARY], "section", "quantity", "value")
             rollup = (_find(grids[SUMMARY], "output", "lower_limit", "upper_limit")
-                      if _find(grids[SUMMARY], "section", "quantity", "value") is None
-                      else None)
+                      if summary is None else None)
             # the results of several outputs: each output's own run on its own sheets
             own = {number: {name: _grid(book, OUTPUT_SHEET.format(number=number, sheet=name))
                             for name in RUN_SHEETS}
@@ -429,7 +429,6 @@ def _from_workbook_file(path: Path, limits: ReadLimits | None = None) -> Loaded:
         loaded.files.insert(0, SourceFile("batch summary workbook", path.name, path,
                                           file_sha256(path)))
         return loaded
-    summary = _find(grids[SUMMARY], "section", "quantity", "value")
     if rollup is not None:
         loaded = Loaded("run", {}, origin="workbook")
         loaded.document = _outputs_document(path, grids, rollup, own, loaded.notes)
@@ -501,8 +500,8 @@ def _outputs_document(path: Path, grids, rollup: _Table, own: dict[int, dict],
         runs.append({"name": name, "document": document})
     documents = {entry["name"]: entry["document"] for entry in runs}
     rollup_rows = [_rollup_entry(row, documents[str(row["output"])]) for row in rollup.rows]
-    failures = {entry["name"]: next(r["joint_failure"] for r in rollup_rows
-                                    if r["name"] == entry["name"]) for entry in runs}
+    outside = {r["name"]: r["joint_failure"] for r in rollup_rows}
+    failures = {entry["name"]: outside[entry["name"]] for entry in runs}  # the runs' order
     joint, joint_exact = _joint_yields(grids[SUMMARY], failures)
     worst = rollup_rows[0]["name"]
     document = copy.deepcopy(documents[worst])

@@ -26,7 +26,8 @@ from .readback import Loaded, load
 from .outputs_view import outputs_view
 from .view import batch_view, run_view
 
-__all__ = ["write_report", "render_html", "write_pdf", "check_report_path", "check_available",
+__all__ = ["write_report", "render_html", "write_pdf", "check_report_path", "check_report_paths",
+           "check_available",
            "ReportFiles", "PAPERS", "PDF_INSTALL", "PLOT_RANGE"]
 
 #: paper sizes for @page (the PDF's and the browser's print size)
@@ -475,6 +476,14 @@ def check_report_path(target: str | os.PathLike, source=None, overwrite: bool = 
                         what="the report", other="choose another name")
 
 
+def check_report_paths(html_path, pdf_path, source=None, overwrite: bool = False) -> None:
+    """:func:`check_report_path` of the HTML and the PDF path (either may be None), each as
+    its kind."""
+    for target, kind in ((html_path, "html"), (pdf_path, "pdf")):
+        if target is not None:
+            check_report_path(target, source, overwrite, kind)
+
+
 def write_report(source, html_path: str | os.PathLike | None = None,
                  pdf_path: str | os.PathLike | None = None, *, now: datetime | None = None,
                  paper: str = "A4", title: str | None = None,
@@ -497,9 +506,7 @@ def write_report(source, html_path: str | os.PathLike | None = None,
     """
     if html_path is None and pdf_path is None:
         raise OutputError("Say where to write the report: an HTML path, a PDF path or both.")
-    for target, kind in ((html_path, "html"), (pdf_path, "pdf")):
-        if target is not None:
-            check_report_path(target, source, overwrite, kind)
+    check_report_paths(html_path, pdf_path, source, overwrite)
     loaded = load(source, limits)
     now = now or datetime.now()  # the HTML and the PDF state the same time
     if html_path is not None:
