@@ -73,6 +73,44 @@ PDF_INSTALL = ("Install the pdf extra: pip install 'tolalloc[pdf]' (from a clone
                "libpangoft2-1.0-0 fonts-dejavu-core")
 
 
+def _compiled_templates(jinja2):
+    """The templates' compiled code, cached beside the package's own bytecode as Python caches
+    a module's (this folder's ``__pycache__``, or under ``PYTHONPYCACHEPREFIX``; nothing is
+    written under ``PYTHONDONTWRITEBYTECODE`` or where the folder is not writable). Compiling
+    the templates took a fifth of the report's CPU outside WeasyPrint, in every process
+    (benchmarks/bench_report.py). Jinja checks an entry against the template's source and
+    against its own and Python's version; an entry that cannot be read is compiled anew."""
+    import importlib.util
+    import sys
+
+    folder = Path(importlib.util.cache_from_source(__file__)).parent
+    # one file per template, Python and Jinja release: environments sharing this checkout
+    # (CI's newest and lowest) never read each other's
+    suffix = f"{sys.implementation.cache_tag}.jinja2-{jinja2.__version__}"
+
+    class Cache(jinja2.BytecodeCache):
+        def _path(self, bucket) -> Path:
+            return folder / f"templates-{bucket.key}.{suffix}"
+
+        def load_bytecode(self, bucket) -> None:
+            try:
+                bucket.bytecode_from_string(self._path(bucket).read_bytes())
+            except Exception:  # missing, unreadable, half written by an older Jinja: compile
+                bucket.reset()
+
+        def dump_bytecode(self, bucket) -> None:
+            if sys.dont_write_bytecode:
+                return
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                write_atomic(self._path(bucket), bucket.bytecode_to_string(),
+                             follow_link=False)
+            except (OSError, OutputError):  # a folder that may not be written: no cache
+                pass
+
+    return Cache()
+
+
 @functools.lru_cache(maxsize=1)
 def _environment():
     """The templates' environment, made once: it keeps the compiled templates (a new one per
@@ -84,7 +122,8 @@ def _environment():
     # builds itself and the figures' data: URIs are not text from a file)
     environment = jinja2.Environment(loader=loader, autoescape=True, trim_blocks=False,
                                      lstrip_blocks=False, undefined=jinja2.StrictUndefined,
-                                     keep_trailing_newline=True, finalize=_finalize)
+                                     keep_trailing_newline=True, finalize=_finalize,
+                                     bytecode_cache=_compiled_templates(jinja2))
     environment.filters.update(
         number_attr=_number_attr, svg_data_uri=_figure_uri,
         capfirst=lambda text: (str(text)[:1].upper() + str(text)[1:]) if text else "",
@@ -348,9 +387,30 @@ PDF_DPI = 200
 
 def render_html(source, *, now: datetime | None = None, paper: str = "A4",
                 title: str | None = None, raster: bool = False) -> str:
-    """The report of ``source`` (see :func:`write_report`) as HTML text; with ``raster``, its
-    figures are PNG images at :data:`PDF_DPI` (the page the PDF is made from)."""
+    """The report of ``source`` (see :func:`write_report`) as HTML text; with ``raster``, the
+    page the PDF is made from: its figures PNG images at :data:`PDF_DPI`, its markup
+    :func:`_print_markup`."""
     return _render(load(source), now=now, paper=paper, title=title, raster=raster)
+
+
+#: the page's markup that only a browser uses (the report builds it; text from a file is
+#: escaped and never matches): each number's data-* attributes, a <wbr>, and the span of a
+#: number with nothing a line may break at (digits, a sign, '.', ',', an exponent, '%'; the
+#: dash of a missing one), which keeps it from breaking (nowrap, report.css .num)
+_DATA_ATTRIBUTES = re.compile(r' data-(?:key|value|derived|factor)="[^"<>]*"')
+_PLAIN_NUMBER = re.compile(
+    r'<span class="num">([-+\u2212]?[\d.,]*\d(?:[eE][-+]?\d+)?%?|\u2014)</span>')
+
+
+def _print_markup(html: str) -> str:
+    """The page as WeasyPrint is given it: the same layout with fewer boxes. Each <wbr> is
+    the zero-width space WeasyPrint draws it as (its user-agent style sheet); the data-*
+    attributes are for tools reading the HTML (:mod:`.view`); a number a line cannot
+    break in anyway is drawn without its span. Each element is a box WeasyPrint
+    styles and lays out in Python: the RV sample's page held 191 <wbr> and 241 such spans,
+    about a fifth of WeasyPrint's time (benchmarks/bench_report.py)."""
+    html = _DATA_ATTRIBUTES.sub("", html.replace("<wbr>", "\u200b"))
+    return _PLAIN_NUMBER.sub(r"\1", html)
 
 
 def _render(loaded: Loaded, *, now: datetime | None, paper: str, title: str | None,
@@ -371,10 +431,11 @@ def _render(loaded: Loaded, *, now: datetime | None, paper: str, title: str | No
             entry["run"]["figures"] = _run_figures(entry["run"], dpi)
         view["figures"] = _run_figures(view, dpi) if outputs is None else {}
         name = view["input"] or "run"
-        return environment.get_template("report.html.j2").render(
+        page = environment.get_template("report.html.j2").render(
             v=view, o=outputs, css=css, paper=size,
             title=title or f"Tolerance stack report: {name}",
             trace_info=_trace(loaded, now, loaded.document))
+        return _print_markup(page) if raster else page
     batch = batch_view(loaded.document)
     for entry in batch["entries"]:
         if entry["run"] is not None:
@@ -383,10 +444,11 @@ def _render(loaded: Loaded, *, now: datetime | None, paper: str, title: str | No
     batch["shared"] = _shared_figures(batch["entries"])
     _batch_figures(batch, dpi)
     count = batch["files"]
-    return environment.get_template("batch.html.j2").render(
+    page = environment.get_template("batch.html.j2").render(
         b=batch, css=css, paper=size,
         title=title or f"Supplier yield report: {count} workbook{'s' if count != 1 else ''}",
         trace_info=_trace(loaded, now, None))
+    return _print_markup(page) if raster else page
 
 
 def _data_only_fetcher(weasyprint):
