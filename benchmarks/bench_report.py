@@ -26,9 +26,15 @@
          against the floor measured in the same run: WeasyPrint laying out and writing a
          trivial page (one paragraph), and matplotlib drawing one empty figure as PNG; with
          --profile, where the CPU goes (cProfile, the top functions)
+  templates  compiling the page's templates in a new environment, as every process does
+         without the cache of compiled templates, and with it (render._compiled_templates)
+  process  the whole process `python -m tolalloc report rv.json --pdf R.pdf` (CPU and wall,
+         fresh processes as benchmarks/bench_startup.py runs them, bytecode cached), in turn
+         with its floor: a process importing only the libraries the PDF is made with
+         (numpy, jinja2, matplotlib's figure and Agg canvas, Pillow, WeasyPrint)
 
 Run: python benchmarks/bench_report.py [--inputs 4 13 26] [--mode whole] [--samples 20000]
-     [--repeat 5] [--profile] [--skip-size] [--skip-cpu]
+     [--repeat 5] [--profile] [--skip-size] [--skip-cpu]  (cpu includes process)
 """
 from __future__ import annotations
 
@@ -52,6 +58,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from bench_batch import DESIGN, make_inputs  # noqa: E402
+from bench_startup import child_environment, measure  # noqa: E402
 from tolalloc import __version__  # noqa: E402
 from tolalloc.batch import run_batch, write_summary_files  # noqa: E402
 from tolalloc.cli import main as cli_main  # noqa: E402
@@ -129,6 +136,44 @@ def floor_cpu() -> dict:
     return {"weasyprint": middle - start, "figure": time.process_time() - middle}
 
 
+TEMPLATES = ("report.html.j2", "batch.html.j2", "_run.j2", "_macros.j2", "_trace.j2",
+             "_rare.j2", "_outputs.j2", "_capability.j2")
+
+
+def template_cpu(folder: Path) -> dict[str, float]:
+    """CPU time [s] of getting every template in a new environment (a new process's), compiled
+    and from the cache of compiled templates (kept in ``folder`` as PYTHONPYCACHEPREFIX)."""
+    from tolalloc.htmlreport import render
+
+    times = {}
+    before = sys.pycache_prefix, sys.dont_write_bytecode
+    sys.pycache_prefix, sys.dont_write_bytecode = str(folder / "templates"), False
+    try:
+        for kind in ("compiled", "cached"):   # the first fills the cache the second reads
+            environment = render._environment.__wrapped__()
+            start = time.process_time()
+            for name in TEMPLATES:
+                environment.get_template(name)
+            times[kind] = time.process_time() - start
+    finally:
+        sys.pycache_prefix, sys.dont_write_bytecode = before
+    return times
+
+
+#: the floor of the whole process: the libraries the PDF is made with, imported
+PROCESS_FLOOR = ("import numpy, jinja2, matplotlib.figure, matplotlib.backends.backend_agg, "
+                 "PIL.Image, weasyprint")
+
+
+def process_cpu(source: Path, folder: Path, repeat: int) -> dict[str, list[float]]:
+    """Wall and CPU time [s] of the whole `tolalloc report SOURCE --pdf` process and of its
+    floor (:data:`PROCESS_FLOOR`), run in turn after a warm-up of each."""
+    environment = child_environment(str(folder / "pycache"))
+    tool = [sys.executable, "-m", "tolalloc", "report", str(source), "--pdf",
+            str(folder / "process.pdf"), "--force"]
+    return measure(tool, [sys.executable, "-c", PROCESS_FLOOR], repeat, environment)
+
+
 def spread(values: list[float]) -> str:
     return (f"min {min(values):.2f} s, median {statistics.median(values):.2f} s, "
             f"max {max(values):.2f} s")
@@ -196,6 +241,20 @@ def main(argv=None) -> None:
                   f"matplotlib, empty figure {spread(floors['figure'])}")
             ratio = statistics.median(pdf) / statistics.median(floors["weasyprint"])
             print(f"  PDF total / trivial page: {ratio:.0f}x (medians)")
+            compiled: dict[str, list[float]] = {}
+            for k in range(args.repeat):
+                for kind, value in template_cpu(tmp / f"compiled-{k}").items():
+                    compiled.setdefault(kind, []).append(value)
+            print(f"  templates, in a new process: compiled {spread(compiled['compiled'])}; "
+                  f"from the cache {spread(compiled['cached'])}")
+            process = process_cpu(source, tmp, args.repeat)
+            print(f"  whole process, tolalloc report --pdf: CPU {spread(process['tool cpu'])}, "
+                  f"wall {spread(process['tool wall'])}")
+            print(f"    floor, the libraries imported:  CPU {spread(process['floor cpu'])}, "
+                  f"wall {spread(process['floor wall'])}")
+            ratio = statistics.median(process["tool cpu"]) / statistics.median(
+                process["floor cpu"])
+            print(f"    whole process / floor: {ratio:.1f}x (CPU medians)")
             if args.profile:
                 profiler = cProfile.Profile()
                 profiler.enable()
