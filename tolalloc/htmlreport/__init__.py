@@ -14,7 +14,9 @@ holding its document, or a :class:`tolalloc.batch.BatchResult`), and writes
 * optionally the PDF of the same page, rendered by WeasyPrint, which is not allowed to fetch
   anything but the page's own ``data:`` images; its figures, a run's and a batch's, are PNG
   images in it (``render_html(..., raster=True)``: WeasyPrint draws an SVG's paths one by one
-  in Python, and WeasyPrint 64 sets an SVG's text several times too large).
+  in Python, and WeasyPrint 64 sets an SVG's text several times too large), and the page
+  is given to WeasyPrint without the markup only a browser uses (``render._print_markup``:
+  the same layout with fewer boxes to style and lay out).
 
 The order is the one of the capability reports of the field (3DCS, CETOL, Minitab's
 capability sixpack): the verdict of the design as submitted (pass / at risk / fail with the
