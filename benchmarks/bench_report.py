@@ -26,7 +26,7 @@
          against the floor measured in the same run: WeasyPrint laying out and writing a
          trivial page (one paragraph), and matplotlib drawing one empty figure as PNG; with
          --profile, where the CPU goes (cProfile, the top functions)
-  templates  compiling the page's templates in a new environment, as every process does
+  templates  compiling a run page's templates in a new environment, as every process does
          without the cache of compiled templates, and with it (render._compiled_templates)
   process  the whole process `python -m tolalloc report rv.json --pdf R.pdf` (CPU and wall,
          fresh processes as benchmarks/bench_startup.py runs them, bytecode cached), in turn
@@ -136,8 +136,9 @@ def floor_cpu() -> dict:
     return {"weasyprint": middle - start, "figure": time.process_time() - middle}
 
 
-TEMPLATES = ("report.html.j2", "batch.html.j2", "_run.j2", "_macros.j2", "_trace.j2",
-             "_rare.j2", "_outputs.j2", "_capability.j2")
+#: the templates of a run's page (what `tolalloc report RUN.json` compiles)
+TEMPLATES = ("report.html.j2", "_run.j2", "_macros.j2", "_trace.j2", "_rare.j2", "_outputs.j2",
+             "_capability.j2")
 
 
 def template_cpu(folder: Path) -> dict[str, float]:

@@ -813,76 +813,94 @@ def test_the_pdf_draws_its_figures_as_png_and_the_html_as_svg(pdf_tools, runs, t
 def test_the_pdf_page_drops_only_the_markup_a_browser_uses(pdf_tools, runs, tmp_path,
                                                           monkeypatch):
     """The page the PDF is made from has no <wbr> (the zero-width space WeasyPrint draws for
-    one), no data-* attributes and no span around a number a line cannot break in: fewer
-    boxes for WeasyPrint, the same layout. Checked by rendering the RV sample's page with
-    and without that markup: the same pages, each with the same words in the same order
-    (WeasyPrint 64 writes the zero-width spaces into the PDF's text, 70 does not)."""
+    one) and no data-* attributes: fewer boxes for WeasyPrint, the same layout. Checked by
+    rendering the RV sample's page with and without that markup: the same pages, each line
+    of text with the same words within 1 pt of the same place (WeasyPrint 64 writes the
+    zero-width spaces into the PDF's text, 70 does not)."""
     import weasyprint
 
     from tolalloc.htmlreport import render
 
-    def text(page: str, name: str) -> tuple[int, list[list[str]]]:
-        document = weasyprint.HTML(string=page).render()
-        document.write_pdf(tmp_path / name)
-        words = subprocess.run(["pdftotext", str(tmp_path / name), "-"], check=True,
-                               capture_output=True, text=True).stdout.replace("\u200b", "")
-        return len(document.pages), [page.split() for page in words.split("\f")]
+    def lines(page: str) -> list[tuple]:
+        found = []
+
+        def walk(box, number):
+            if type(box).__name__ == "LineBox":
+                words = "".join(getattr(child, "text", "") or "" for child in box.descendants())
+                found.append((number, round(box.position_x, 1), round(box.position_y, 1),
+                              words.replace("\u200b", "").split()))
+                return
+            for child in getattr(box, "children", []):
+                walk(child, number)
+
+        for number, pdf_page in enumerate(weasyprint.HTML(string=page).render().pages):
+            walk(pdf_page._page_box, number)
+        return found
 
     lighter = render_html(runs["rv"]["json"], now=NOW, raster=True)
     monkeypatch.setattr(render, "_print_markup", lambda page: page)
     browser = render_html(runs["rv"]["json"], now=NOW, raster=True)
     assert browser.count("<wbr>") > 100 and browser.count("data-key=") > 300
     assert "<wbr>" not in lighter and "data-key=" not in lighter and "data-value" not in lighter
-    assert lighter.count('<span class="num">') < browser.count('<span class="num') / 2
-    assert text(lighter, "lighter.pdf") == text(browser, "browser.pdf")
+    assert lighter.count('<span class="num') == browser.count('<span class="num')
+    found, expected = lines(lighter), lines(browser)
+    assert len(found) > 300 and len(found) == len(expected)
+    for (page, x, y, words), (page_, x_, y_, words_) in zip(found, expected):
+        # WeasyPrint 64 sizes a column with the spaces up to 0.5 pt apart from the <wbr>s
+        assert (page, words) == (page_, words_) and abs(x - x_) <= 1 and abs(y - y_) <= 1
     monkeypatch.undo()
-    # only a number with nothing to break at loses its span; text from a file is escaped
-    # (its quotes and brackets entities) and is never taken for the report's markup
+    # text from a file is escaped (its quotes and brackets entities): never the report's markup
     assert render._print_markup(
-        '<span class="num" data-key="a.b" data-value="-1.2e-05">-1.2e-05</span> '
-        '<span class="num">12.5 %</span> <span class="num">least-cost</span> '
-        '<span class="num">\u2014</span> <span class="num">1,024</span> a<wbr>b '
+        '<span class="num" data-key="a.b" data-value="-1.2e-05">-1.2e-05</span> a<wbr>b '
         'data-key=&#34;x&#34; &lt;wbr&gt;') == (
-        '-1.2e-05 <span class="num">12.5 %</span> <span class="num">least-cost</span> '
-        '\u2014 1,024 a\u200bb data-key=&#34;x&#34; &lt;wbr&gt;')
+        '<span class="num">-1.2e-05</span> a\u200bb data-key=&#34;x&#34; &lt;wbr&gt;')
 
 
 def test_the_compiled_templates_are_cached_as_python_caches_bytecode(tmp_path, monkeypatch):
     """The templates' compiled code is kept where Python keeps the package's bytecode (here
-    PYTHONPYCACHEPREFIX, a temporary folder): a new process's environment compiles nothing;
-    a damaged entry is compiled anew, with the same page; nothing is written under
-    PYTHONDONTWRITEBYTECODE."""
+    PYTHONPYCACHEPREFIX, a temporary folder), named by what made it: a new process's
+    environment compiles nothing; one of another fingerprint (another Jinja, another
+    render.py) compiles anew; a damaged entry is compiled anew, with the same output; nothing
+    is written under PYTHONDONTWRITEBYTECODE."""
+    import hashlib
     import sys
 
     import jinja2
+    from jinja2 import compiler, runtime
 
-    from tolalloc.htmlreport import render
+    from tolalloc.htmlreport import formatting as report_formatting, render
 
+    code = hashlib.sha256(b"".join(Path(m).read_bytes() for m in (
+        compiler.__file__, runtime.__file__, render.__file__, report_formatting.__file__)))
+    fingerprint = f"{sys.implementation.cache_tag}.{code.hexdigest()[:16]}"
+    assert render._compiled_fingerprint() == fingerprint
     monkeypatch.setattr(sys, "pycache_prefix", str(tmp_path / "cache"))
     monkeypatch.setattr(sys, "dont_write_bytecode", False)
     fresh = render._environment.__wrapped__   # a new process's environment (no lru_cache)
-    page = fresh().get_template("_trace.j2").module.trace
+    info = {"origin": "o", "files": [], "version": "1", "report_version": "1", "seed": None,
+            "samples": None, "written": None, "now": "n", "run_settings": [], "settings": [],
+            "unset": [], "notes": []}
+    page = str(fresh().get_template("_trace.j2").module.trace(info, 2))
     entries = sorted((tmp_path / "cache").rglob("templates-*"))
     assert len(entries) == 2   # _trace.j2 and the _macros.j2 it imports
-    assert all(e.name.endswith(f".{sys.implementation.cache_tag}.jinja2-{jinja2.__version__}")
-               for e in entries)
+    assert all(entry.name.endswith("." + fingerprint) for entry in entries)
     compiled = []
     compile_ = jinja2.Environment.compile
     monkeypatch.setattr(jinja2.Environment, "compile",
                         lambda self, *a, **k: compiled.append(a) or compile_(self, *a, **k))
-    fresh().get_template("_trace.j2")
+    fresh().get_template("_trace.j2").module   # the module imports _macros.j2
     assert compiled == []
+    monkeypatch.setattr(render, "_compiled_fingerprint", lambda: "other")
+    fresh().get_template("_trace.j2").module
+    assert len(compiled) == 2
+    monkeypatch.setattr(render, "_compiled_fingerprint", lambda: fingerprint)
     for entry in entries:
         entry.write_bytes(entry.read_bytes()[:40])   # cut short, as a crash could leave it
     again = fresh().get_template("_trace.j2").module.trace
-    assert len(compiled) == 2 and again.__doc__ == page.__doc__
-    info = {"origin": "o", "files": [], "version": "1", "report_version": "1", "seed": None,
-            "samples": None, "written": None, "now": "n", "run_settings": [], "settings": [],
-            "unset": [], "notes": []}
-    assert str(again(info, 2)) == str(page(info, 2))
+    assert len(compiled) == 4 and str(again(info, 2)) == page
     monkeypatch.setattr(sys, "dont_write_bytecode", True)
     monkeypatch.setattr(sys, "pycache_prefix", str(tmp_path / "none"))
-    fresh().get_template("_trace.j2")
+    fresh().get_template("_trace.j2").module
     assert not (tmp_path / "none").exists()
 
 

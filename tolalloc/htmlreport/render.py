@@ -73,20 +73,39 @@ PDF_INSTALL = ("Install the pdf extra: pip install 'tolalloc[pdf]' (from a clone
                "libpangoft2-1.0-0 fonts-dejavu-core")
 
 
+def _compiled_fingerprint() -> str:
+    """What a template's compiled code depends on besides its source, which Jinja checks
+    itself: Python's bytecode (its cache tag) and the code that made it, Jinja's compiler and
+    runtime and this module and :mod:`.formatting` (the environment's options, filters and
+    finalize, compiled into every template), as a name's suffix. Environments sharing a
+    checkout (CI's newest and lowest releases) or an upgraded install never read each other's
+    code."""
+    import hashlib
+    import sys
+
+    from jinja2 import compiler, runtime
+
+    code = hashlib.sha256()
+    for module in (compiler.__file__, runtime.__file__, __file__, formatting.__file__):
+        code.update(Path(module).read_bytes())
+    return f"{sys.implementation.cache_tag}.{code.hexdigest()[:16]}"
+
+
 def _compiled_templates(jinja2):
     """The templates' compiled code, cached beside the package's own bytecode as Python caches
     a module's (this folder's ``__pycache__``, or under ``PYTHONPYCACHEPREFIX``; nothing is
-    written under ``PYTHONDONTWRITEBYTECODE`` or where the folder is not writable). Compiling
-    the templates took a fifth of the report's CPU outside WeasyPrint, in every process
-    (benchmarks/bench_report.py). Jinja checks an entry against the template's source and
-    against its own and Python's version; an entry that cannot be read is compiled anew."""
+    written under ``PYTHONDONTWRITEBYTECODE`` or where the folder is not writable), one file a
+    template named by :func:`_compiled_fingerprint`; None (no cache) where Python keeps no
+    bytecode. Compiling the templates took a fifth of the report's CPU outside WeasyPrint, in
+    every process (benchmarks/bench_report.py). Jinja checks an entry against the template's
+    source; an entry that cannot be read is compiled anew."""
     import importlib.util
     import sys
 
+    if sys.implementation.cache_tag is None:
+        return None
     folder = Path(importlib.util.cache_from_source(__file__)).parent
-    # one file per template, Python and Jinja release: environments sharing this checkout
-    # (CI's newest and lowest) never read each other's
-    suffix = f"{sys.implementation.cache_tag}.jinja2-{jinja2.__version__}"
+    suffix = _compiled_fingerprint()
 
     class Cache(jinja2.BytecodeCache):
         def _path(self, bucket) -> Path:
@@ -394,23 +413,20 @@ def render_html(source, *, now: datetime | None = None, paper: str = "A4",
 
 
 #: the page's markup that only a browser uses (the report builds it; text from a file is
-#: escaped and never matches): each number's data-* attributes, a <wbr>, and the span of a
-#: number with nothing a line may break at (digits, a sign, '.', ',', an exponent, '%'; the
-#: dash of a missing one), which keeps it from breaking (nowrap, report.css .num)
+#: escaped, its quotes and brackets entities, and never matches): a number's data-*
+#: attributes
 _DATA_ATTRIBUTES = re.compile(r' data-(?:key|value|derived|factor)="[^"<>]*"')
-_PLAIN_NUMBER = re.compile(
-    r'<span class="num">([-+\u2212]?[\d.,]*\d(?:[eE][-+]?\d+)?%?|\u2014)</span>')
 
 
 def _print_markup(html: str) -> str:
     """The page as WeasyPrint is given it: the same layout with fewer boxes. Each <wbr> is
-    the zero-width space WeasyPrint draws it as (its user-agent style sheet); the data-*
-    attributes are for tools reading the HTML (:mod:`.view`); a number a line cannot
-    break in anyway is drawn without its span. Each element is a box WeasyPrint
-    styles and lays out in Python: the RV sample's page held 191 <wbr> and 241 such spans,
-    about a fifth of WeasyPrint's time (benchmarks/bench_report.py)."""
-    html = _DATA_ATTRIBUTES.sub("", html.replace("<wbr>", "\u200b"))
-    return _PLAIN_NUMBER.sub(r"\1", html)
+    the zero-width space WeasyPrint draws for it (its user-agent style sheet: an element and
+    its ::before box each); the data-* attributes are for tools reading the HTML
+    (:mod:`.view`). The RV sample's page held 191 <wbr> and 368 numbers with their
+    attributes; WeasyPrint took about a sixth less time without them
+    (benchmarks/bench_report.py). A number keeps its span: its nowrap keeps a line from
+    breaking it where its box is narrow (overflow-wrap, report.css)."""
+    return _DATA_ATTRIBUTES.sub("", html.replace("<wbr>", "\u200b"))
 
 
 def _render(loaded: Loaded, *, now: datetime | None, paper: str, title: str | None,
