@@ -96,9 +96,9 @@ def _compiled_templates(jinja2):
     a module's (this folder's ``__pycache__``, or under ``PYTHONPYCACHEPREFIX``; nothing is
     written under ``PYTHONDONTWRITEBYTECODE`` or where the folder is not writable), one file a
     template named by :func:`_compiled_fingerprint`; None (no cache) where Python keeps no
-    bytecode. Compiling the templates took a fifth of the report's CPU outside WeasyPrint, in
-    every process (benchmarks/bench_report.py). Jinja checks an entry against the template's
-    source; an entry that cannot be read is compiled anew."""
+    bytecode. Compiling a run page's templates took 0.14 .. 0.19 s of CPU in every process
+    (benchmarks/bench_report.py). Jinja checks an entry against the template's source; an
+    entry that cannot be read is compiled anew."""
     import importlib.util
     import sys
 
