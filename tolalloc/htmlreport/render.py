@@ -451,19 +451,19 @@ def _render(loaded: Loaded, *, now: datetime | None, paper: str, title: str | No
             v=view, o=outputs, css=css, paper=size,
             title=title or f"Tolerance stack report: {name}",
             trace_info=_trace(loaded, now, loaded.document))
-        return _print_markup(page) if raster else page
-    batch = batch_view(loaded.document)
-    for entry in batch["entries"]:
-        if entry["run"] is not None:
-            entry["run"]["anchor"] = entry["anchor"] + "-"
-            entry["run"]["figures"] = _run_figures(entry["run"], dpi)
-    batch["shared"] = _shared_figures(batch["entries"])
-    _batch_figures(batch, dpi)
-    count = batch["files"]
-    page = environment.get_template("batch.html.j2").render(
-        b=batch, css=css, paper=size,
-        title=title or f"Supplier yield report: {count} workbook{'s' if count != 1 else ''}",
-        trace_info=_trace(loaded, now, None))
+    else:
+        batch = batch_view(loaded.document)
+        for entry in batch["entries"]:
+            if entry["run"] is not None:
+                entry["run"]["anchor"] = entry["anchor"] + "-"
+                entry["run"]["figures"] = _run_figures(entry["run"], dpi)
+        batch["shared"] = _shared_figures(batch["entries"])
+        _batch_figures(batch, dpi)
+        count = batch["files"]
+        page = environment.get_template("batch.html.j2").render(
+            b=batch, css=css, paper=size,
+            title=title or f"Supplier yield report: {count} workbook{'s' if count != 1 else ''}",
+            trace_info=_trace(loaded, now, None))
     return _print_markup(page) if raster else page
 
 
