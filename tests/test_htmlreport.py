@@ -355,6 +355,43 @@ def test_a_figure_for_the_pdf_is_a_png_of_the_figures_size_at_its_dpi():
     assert image.mode == "RGB" and image.getpixel((0, 0)) == (255, 255, 255)
 
 
+def test_the_histogram_draws_each_piece_in_its_colour_to_its_bins_count(monkeypatch):
+    """The histogram's pixels against its definition: a bin across a limit is split there,
+    each piece as tall as its bin's count, blue inside the window and red outside it, the
+    figure's background above every piece (read through the axes' own data-to-pixel map)."""
+    from PIL import Image
+
+    from tolalloc.htmlreport import plots
+
+    drawn = []
+    image_of = plots._image
+    monkeypatch.setattr(plots, "_image", lambda figure, dpi: drawn.append(figure)
+                        or image_of(figure, dpi))
+    edges, counts, lower, upper = [0.0, 0.25, 0.5, 0.75, 1.0], [3, 9, 7, 1], 0.1, 0.8
+    png = plots.histogram(edges, counts, lower, upper, None, None, "mm", dpi=100)
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    ax = drawn[0].axes[0]
+
+    def colour_at(x, y):
+        """The most frequent colour of the 3 x 3 pixels at data point (x, y): a grid line
+        (drawn above the bars) is one pixel wide."""
+        px, py = ax.transData.transform((x, y))
+        row = image.height - py
+        seen = [image.getpixel((round(px) + i, round(row) + j))
+                for i in (-1, 0, 1) for j in (-1, 0, 1)]
+        return max(set(seen), key=seen.count)
+
+    def rgb(colour):
+        return tuple(int(colour[k:k + 2], 16) for k in (1, 3, 5))
+
+    for x in (0.05, 0.2, 0.4, 0.6, 0.77, 0.9):
+        count = counts[int(x / 0.25)]
+        outside = not lower <= x <= upper
+        assert colour_at(x, 0.5 * count) == rgb(plots.OUTSIDE if outside else plots.INSIDE), x
+        above = colour_at(x, count + 0.6)
+        assert above == (rgb(plots.TAIL) if outside else (255, 255, 255)), x
+
+
 @pytest.mark.parametrize("enabled", [True, False])
 def test_write_pdf_pauses_the_garbage_collector_and_restores_it(tmp_path, monkeypatch,
                                                                 enabled):
