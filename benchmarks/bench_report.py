@@ -31,10 +31,13 @@
   process  the whole process `python -m tolalloc report rv.json --pdf R.pdf` (CPU and wall,
          fresh processes as benchmarks/bench_startup.py runs them, bytecode cached), in turn
          with its floor: a process importing only the libraries the PDF is made with
-         (numpy, jinja2, matplotlib's figure and Agg canvas, Pillow, WeasyPrint)
+         (numpy, jinja2, matplotlib's figure and Agg canvas, Pillow, WeasyPrint); with
+         --instructions, also the instructions both execute, counted by valgrind's
+         callgrind (repeatable where the CPU times are not; Debian's valgrind)
 
 Run: python benchmarks/bench_report.py [--inputs 4 13 26] [--mode whole] [--samples 20000]
-     [--repeat 5] [--profile] [--skip-size] [--skip-cpu]  (cpu includes process)
+     [--repeat 5] [--profile] [--skip-size] [--skip-cpu] [--instructions]
+     (cpu includes process)
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ import platform
 import pstats
 import re
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -175,6 +179,26 @@ def process_cpu(source: Path, folder: Path, repeat: int) -> dict[str, list[float
     return measure(tool, [sys.executable, "-c", PROCESS_FLOOR], repeat, environment)
 
 
+def process_instructions(source: Path, folder: Path) -> dict[str, int]:
+    """Instructions executed by the whole `tolalloc report SOURCE --pdf` process and by its
+    floor (:data:`PROCESS_FLOOR`), each counted once by valgrind's callgrind: the same count
+    for the same code, inputs and environment whatever else the machine runs (its timings
+    here wander by up to 1.8x within minutes). One BLAS thread and a fixed hash seed keep
+    the counts repeatable; the bytecode and the templates are cached by a run before."""
+    environment = child_environment(str(folder / "pycache"))
+    environment.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", PYTHONHASHSEED="0")
+    tool = [sys.executable, "-m", "tolalloc", "report", str(source), "--pdf",
+            str(folder / "counted.pdf"), "--force"]
+    subprocess.run(tool, cwd=ROOT, env=environment, check=True, capture_output=True)
+    counts = {}
+    for name, command in (("tool", tool), ("floor", [sys.executable, "-c", PROCESS_FLOOR])):
+        done = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                               *command], cwd=ROOT, env=environment, check=True,
+                              capture_output=True, text=True)
+        counts[name] = int(re.search(r"Collected : (\d+)", done.stderr).group(1))
+    return counts
+
+
 def spread(values: list[float]) -> str:
     return (f"min {min(values):.2f} s, median {statistics.median(values):.2f} s, "
             f"max {max(values):.2f} s")
@@ -189,6 +213,8 @@ def main(argv=None) -> None:
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--skip-size", action="store_true")
     parser.add_argument("--skip-cpu", action="store_true")
+    parser.add_argument("--instructions", action="store_true",
+                        help="also count the whole process's instructions with valgrind")
     args = parser.parse_args(argv)
     import matplotlib
     import weasyprint
@@ -256,6 +282,11 @@ def main(argv=None) -> None:
             ratio = statistics.median(process["tool cpu"]) / statistics.median(
                 process["floor cpu"])
             print(f"    whole process / floor: {ratio:.1f}x (CPU medians)")
+            if args.instructions:
+                counts = process_instructions(source, tmp)
+                print(f"  whole process, instructions (callgrind): {counts['tool'] / 1e9:.3f}e9; "
+                      f"floor {counts['floor'] / 1e9:.3f}e9; "
+                      f"whole / floor {counts['tool'] / counts['floor']:.2f}x")
             if args.profile:
                 profiler = cProfile.Profile()
                 profiler.enable()
