@@ -2,6 +2,7 @@
 the sections, every sample's document fits it, documents of another version, and documents
 read back for a report that do not fit it (refused with their JSON path, never a crash)."""
 import copy
+import itertools
 import json
 import os
 import re
@@ -93,9 +94,22 @@ def _take_out_review_keys(document: dict) -> None:
 
 
 def _differences(now, before, path: str = "") -> list[str]:
-    """Where ``now`` and ``before`` differ (JSON paths): numbers within 1e-9 relative (or
+    """Where ``now`` and ``before`` differ (JSON paths): numbers within 1e-5 relative (or
     1e-12 absolute) count as the same. The copies were written on the newest numpy / scipy;
-    the lowest declared versions sum and round in another order, in the last bits."""
+    the lowest declared versions sum and round in another order, in the last bits. The
+    sampler's arithmetic is float32 (tolalloc.distributions), and numpy's float32 sin, cos
+    and log take another SIMD path on another CPU (AVX-512 or AVX2), equal to an ulp or
+    two: on an AVX2 machine against the copies' AVX-512 one, the RV sample's Monte Carlo
+    minimum moved by 4.5e-7 of itself, and a part moved across a limit changed the standard
+    deviation of an as-measured bootstrap's yields by 2.0e-6 of itself. Likewise a
+    histogram's counts are the same when they add up to the same total and their running
+    sums are within 2 of each other: a sample moved across a bin edge (one of the
+    as-measured histogram of pins-acme.json did)."""
+    if path.endswith(".histogram.counts") and isinstance(now, list) and isinstance(before, list):
+        running = [abs(a - b) for a, b in zip(itertools.accumulate(now),
+                                              itertools.accumulate(before))]
+        return [] if len(now) == len(before) and sum(now) == sum(before) and max(
+            running, default=0) <= 2 else [f"{path}: {now!r}, before {before!r}"]
     if isinstance(now, dict) and isinstance(before, dict):
         if now.keys() != before.keys():
             return [f"{path}: keys {sorted(now.keys() ^ before.keys())}"]
@@ -108,7 +122,7 @@ def _differences(now, before, path: str = "") -> list[str]:
     numbers = (int, float)
     if (isinstance(now, numbers) and isinstance(before, numbers)
             and not isinstance(now, bool) and not isinstance(before, bool)):
-        return [] if now == pytest.approx(before, rel=1e-9, abs=1e-12) else [
+        return [] if now == pytest.approx(before, rel=1e-5, abs=1e-12) else [
             f"{path}: {now!r}, before {before!r}"]
     return [] if now == before else [f"{path}: {now!r}, before {before!r}"]
 
