@@ -68,7 +68,7 @@ from tolalloc.batch import run_batch, write_summary_files  # noqa: E402
 from tolalloc.cli import main as cli_main  # noqa: E402
 from tolalloc.htmlreport import render_html, write_pdf  # noqa: E402
 from tolalloc.pipeline import RunOptions  # noqa: E402
-from tolalloc.sheets import collector_paused  # noqa: E402
+from tolalloc.workers import collector_paused  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NOW = datetime(2026, 1, 2, 3, 4)

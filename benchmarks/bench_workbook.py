@@ -57,7 +57,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import openpyxl  # noqa: E402
 
 from tolalloc import __version__, pipeline, reader, report, writer, xlsxio  # noqa: E402
-from tolalloc.sheets import collector_paused  # noqa: E402
+from tolalloc.workers import collector_paused  # noqa: E402
 from tolalloc.template import build_workbook  # noqa: E402
 
 SETTINGS = {"model": "linear", "upper_limit": 1, "lower_limit": -1, "output_unit": "mm",
@@ -317,7 +317,7 @@ def main() -> None:
                   + f" {f['write'][0] / floor[0]:>5.2f} ({f['write'][1] / floor[1]:>4.2f})"
                   f" {f['output_kb']:>10.0f} {f['write_peak_mb']:>8.1f}")
         print("The same floor with the garbage collector paused, as write_results runs "
-              "(tolalloc.sheets.collector_paused): wall (CPU)")
+              "(tolalloc.workers.collector_paused): wall (CPU)")
         print(f"{'rows':>6} {'paused floor':>15} {'write_results':>15} {'ratio':>13}")
         for f in results:
             floor = f["paused_floor"]

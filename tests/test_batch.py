@@ -33,7 +33,7 @@ from tolalloc.parallel import open_executor
 from tolalloc.pipeline import RunOptions
 from tolalloc.project import build_stack
 from tolalloc.reader import read_workbook
-from tolalloc.xlsxio import is_tolalloc_output
+from tolalloc.files import is_tolalloc_output
 
 from conftest import LINEAR_SETTINGS, RV_GEOMETRY, write_book
 from libreoffice import recalculated_values, soffice_available, to_pdf

@@ -129,7 +129,7 @@ def test_schema_choices_match_the_modules_that_use_them():
 
 def test_templates_and_samples_are_not_marked_as_outputs():
     """A filled template must never be taken for a results file a run may replace."""
-    from tolalloc.xlsxio import is_tolalloc_output
+    from tolalloc.files import is_tolalloc_output
 
     # results a run wrote beside a sample (the README's first command does) are outputs
     samples = [p for p in (ROOT / "samples").rglob("*.xlsx") if ".results." not in p.name]

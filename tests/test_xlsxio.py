@@ -21,7 +21,7 @@ from openpyxl.worksheet.datavalidation import DataValidation
 
 from conftest import SHAPE_ANCHOR
 from libreoffice import recalculated_values, soffice_available
-from tolalloc import xlsxio
+from tolalloc import files, xlsxio
 from tolalloc.errors import OutputError, WorkbookError
 
 needs_soffice = pytest.mark.skipif(not soffice_available(),
@@ -114,7 +114,7 @@ def test_check_output_path_protects_foreign_files(tmp_path):
     # a file tolalloc wrote may be replaced without --force
     ours = tmp_path / "ours.xlsx"
     xlsxio.save_workbook(openpyxl.load_workbook(source), ours)
-    assert xlsxio.is_tolalloc_output(ours) and not xlsxio.is_tolalloc_output(foreign)
+    assert files.is_tolalloc_output(ours) and not files.is_tolalloc_output(foreign)
     assert xlsxio.check_output_path(ours, input_path=source) == ours
     # ... unless a spreadsheet application has it open
     (tmp_path / ".~lock.ours.xlsx#").write_text("lock")
@@ -195,7 +195,7 @@ def test_cached_values_are_seen_by_non_recalculating_readers(tmp_path):
     assert re.search(r'<c r="D5" t="b"><f>[^<]*</f><v>1</v></c>', sheet_xml)
     assert re.search(r'<c r="D6" t="e"><f>1/0</f><v>#DIV/0!</v></c>', sheet_xml)
     assert re.search(r'<calcPr[^>]*fullCalcOnLoad="1"', member(target, "xl/workbook.xml"))
-    assert xlsxio.MARKER_PROPERTY in member(target, "docProps/custom.xml")
+    assert files.MARKER_PROPERTY in member(target, "docProps/custom.xml")
     # read back through the module's own XML reader too
     assert xlsxio.read_cached_values(target) == expected
 
@@ -364,7 +364,7 @@ def test_failed_save_leaves_the_target_untouched(tmp_path, monkeypatch):
 
     def broken_fsync(fd):
         raise OSError(28, "No space left on device")
-    monkeypatch.setattr(xlsxio.os, "fsync", broken_fsync)
+    monkeypatch.setattr(files.os, "fsync", broken_fsync)
     workbook["Allocation"]["A2"] = 100.0
     with pytest.raises(OutputError, match="Cannot write .*No space left on device"):
         xlsxio.save_workbook(workbook, target, cached_values=expected)
@@ -646,7 +646,7 @@ def test_unwritable_folder_is_an_output_error(tmp_path, monkeypatch):
     # simulated: the tests may run as root, which ignores folder permissions
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
-    monkeypatch.setattr(xlsxio.os, "open", refuse)
+    monkeypatch.setattr(files.os, "open", refuse)
     workbook, _ = formula_book()
     with pytest.raises(OutputError, match="Cannot write in the folder .*Permission denied"):
         xlsxio.save_workbook(workbook, tmp_path / "out.xlsx")
@@ -748,7 +748,7 @@ def test_stale_temporaries_of_killed_runs_are_removed(tmp_path):
     other = tmp_path / ".notes.txt.0123abcd.tmp"  # not ours
     for path in (stale, fresh, other):
         path.write_bytes(b"")
-    old = _time.time() - 2 * xlsxio.STALE_TEMPORARY_SECONDS
+    old = _time.time() - 2 * files.STALE_TEMPORARY_SECONDS
     _os.utime(stale, (old, old))
     _os.utime(other, (old, old))
     xlsxio.save_workbook(openpyxl.Workbook(), target)

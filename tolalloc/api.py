@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 # pipeline.run through its module: one stand-in (a test's) replaces it for every caller
 from . import pipeline
 from .budget import Estimate, OutputsEstimate, enforce, estimate, estimate_outputs
+from .htmlreport import ReportFiles, check_available, check_report_paths, write_report
 from .iotools import ReadLimits
 from .iotools.measurements import has_measurements_sheet
 from .measured import DEFAULT_CPK_TARGET, attach_measured
@@ -52,9 +53,8 @@ from .rv import RVGeometry
 from .suppliers import read_measured_rows
 from .verdict import judge, judge_allocated
 
-if TYPE_CHECKING:  # imported where used: both load openpyxl, which `tolalloc check` does not
+if TYPE_CHECKING:  # imported where used: it loads openpyxl, which `tolalloc check` does not
     from .batch import BatchResult
-    from .htmlreport import ReportFiles
 
 
 @dataclass(frozen=True)
@@ -410,8 +410,6 @@ class Result:
     def report(self, html: str | os.PathLike | None = None, pdf: str | os.PathLike | None = None,
                *, overwrite: bool = False):
         """Write the HTML (and PDF) report of this run (needs the ``report`` extra)."""
-        from .htmlreport import write_report
-
         return write_report(self.to_dict(), Path(html) if html else None,
                             Path(pdf) if pdf else None, overwrite=overwrite)
 
@@ -439,7 +437,6 @@ def check_report(html: str | os.PathLike | None, pdf: str | os.PathLike | None, 
     """
     if html is None and pdf is None:
         return
-    from .htmlreport import check_available, check_report_paths
 
     check_available(pdf=pdf is not None)
     check_report_paths(html, pdf, source, overwrite)
@@ -476,8 +473,6 @@ def report(source, html: str | os.PathLike | None = None, pdf: str | os.PathLike
     tolalloc.errors.OutputError
         When neither path is given, a path may not be written, or a package is missing.
     """
-    from .htmlreport import write_report
-
     return write_report(source, Path(html) if html is not None else None,
                         Path(pdf) if pdf is not None else None, paper=paper,
                         overwrite=overwrite, limits=limits)
@@ -705,8 +700,6 @@ class OutputsResult:
                *, overwrite: bool = False):
         """Write the HTML (and PDF) report: the roll-up worst first, the joint yield, the
         joint allocation, then each output's own sections."""
-        from .htmlreport import write_report
-
         return write_report(self.to_dict(), Path(html) if html else None,
                             Path(pdf) if pdf else None, overwrite=overwrite)
 

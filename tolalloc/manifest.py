@@ -2,7 +2,7 @@
 one complete batch.
 
 ``manifest.json`` is the last file a batch writes into its folder, atomically
-(:func:`tolalloc.xlsxio.write_atomic`): it names the run (the tool and its version, when it
+(:func:`tolalloc.files.write_atomic`): it names the run (the tool and its version, when it
 was written, the batch seed, the options) and every file the run wrote, each input's
 ``STEM.json`` and ``STEM.results.xlsx`` and the summary files, with the SHA-256 of each. A
 batch run into an existing folder first removes the old manifest (one unlink, before any of
@@ -22,7 +22,7 @@ from pathlib import Path
 from . import __version__
 from .errors import InputError, OutputError
 from .iotools import file_sha256, read_regular
-from .xlsxio import write_atomic
+from .files import write_atomic
 
 __all__ = ["MANIFEST", "MANIFEST_VERSION", "remove_manifest", "write_manifest",
            "read_manifest"]

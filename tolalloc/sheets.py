@@ -25,15 +25,13 @@ and number format with the workbook once and copies its style record into every 
 was most of the writer's own time on 20,000 rows). :func:`existing_cells` visits the cells a
 sheet holds, never the whole used range: one stray cell at XFD1048576 makes openpyxl's
 ``iter_rows`` create 1.7e10 cells. A new cell is made with its shared style record directly
-(:meth:`Book.put`), and :func:`collector_paused` keeps Python's garbage collector from visiting
+(:meth:`Book.put`), and :func:`tolalloc.workers.collector_paused` keeps Python's garbage collector from visiting
 every cell object again and again while a large workbook is built.
 """
 from __future__ import annotations
 
-import gc
 import math
-from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from openpyxl.cell.cell import Cell, ILLEGAL_CHARACTERS_RE
@@ -47,7 +45,7 @@ from .template import HEADER_FONT, TITLE_FONT
 from .xlsxio import CellKey
 
 __all__ = ["HEADER_ROW", "FORMULA_TRIGGERS", "TableLocation", "Formula", "Styled", "Column",
-           "Book", "set_value", "existing_cells", "collector_paused", "release", "heading", "wrapped",
+           "Book", "set_value", "existing_cells", "release", "heading", "wrapped",
            "header_height", "finish_chart"]
 
 #: header row (1-based) of the main table of every result sheet: pandas header=HEADER_ROW - 1
@@ -169,27 +167,6 @@ def existing_cells(ws: Worksheet) -> Iterable[Cell]:
     of those follows the farthest cell, not the cells there are; this does not.
     """
     return ws._cells.values()
-
-
-@contextmanager
-def collector_paused() -> Iterator[None]:
-    """Pause Python's cyclic garbage collector while a workbook is loaded, built and saved
-    (and while WeasyPrint lays out and writes the report's PDF, tolalloc.htmlreport.render).
-
-    openpyxl keeps an object per cell, and every full collection visits all of them: writing
-    20,000 rows spent 7 s of 35 s in 14 full collections. WeasyPrint likewise keeps an object
-    per box and computed style: the collections during the RV sample's PDF took 0.15-0.2 s of
-    its 1.1 s of layout. Reference counting still frees everything that is not in a cycle;
-    the cycles (a workbook and its cells) are collected once the collector runs again. The
-    collector's earlier state is restored.
-    """
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def release(workbook) -> None:

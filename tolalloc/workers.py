@@ -1,9 +1,13 @@
 """Where a computation's threads come from: the cores this process may run on, and BLAS held
-to the calling thread while tasks run (the Monte Carlo's chunks, the as-measured runs)."""
+to the calling thread while tasks run (the Monte Carlo's chunks, the as-measured runs); and
+Python's cyclic garbage collector paused while a large graph of objects is built (a
+workbook's cells, WeasyPrint's boxes)."""
 from __future__ import annotations
 
+import gc
 import os
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 try:
@@ -49,3 +53,24 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector while a workbook is loaded, built and saved
+    (and while WeasyPrint lays out and writes the report's PDF, tolalloc.htmlreport.render).
+
+    openpyxl keeps an object per cell, and every full collection visits all of them: writing
+    20,000 rows spent 7 s of 35 s in 14 full collections. WeasyPrint likewise keeps an object
+    per box and computed style: the collections during the RV sample's PDF took 0.15-0.2 s of
+    its 1.1 s of layout. Reference counting still frees everything that is not in a cycle;
+    the cycles (a workbook and its cells) are collected once the collector runs again. The
+    collector's earlier state is restored.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()

@@ -14,9 +14,10 @@ openpyxl is the only spreadsheet engine used at run time; this module closes thr
   LibreOffice ignores ``fullCalcOnLoad`` and trusts cached values unless its own setting says
   otherwise; see ``tests/libreoffice.py`` for how the tests force its recalculation.
 * **Safety.**  Every file tolalloc writes (this workbook, a report, a batch's files) is checked
-  by :func:`check_target` (regular files only, by a stat; a link only with ``--force``) and
-  written by :func:`write_atomic`: to a temporary file in the target's folder, fsynced and moved
-  over the target with :func:`os.replace`, so a failure leaves the target untouched.  The input is
+  by :func:`tolalloc.files.check_target` (regular files only, by a stat; a link only with
+  ``--force``) and written by :func:`tolalloc.files.write_atomic`: to a temporary file in the
+  target's folder, fsynced and moved over the target with :func:`os.replace`, so a failure
+  leaves the target untouched.  The input is
   never written except by :func:`replace_in_place`, which keeps a backup first (the newest
   ``IN.xlsx.bak``, the earlier ones ``IN.xlsx.2.bak`` and ``IN.xlsx.3.bak``).  Outputs carry a
   marker (the custom document property :data:`MARKER_PROPERTY`, shown by Excel under File >
@@ -47,8 +48,6 @@ import numbers
 import os
 import re
 import secrets
-import stat
-import time
 import warnings
 import zipfile
 from collections.abc import Callable, Mapping
@@ -68,22 +67,20 @@ from openpyxl.xml.functions import tostring
 
 from tolalloc import __version__
 from tolalloc.errors import OutputError, WorkbookError
+from tolalloc.files import (MARKER_PROPERTY, check_target, content_part, is_tolalloc_output,
+                            write_atomic)
 from tolalloc.iotools import load_book
 from tolalloc.iotools.cells import printable
 from tolalloc.iotools.xlsx import (ERROR_CODES, ExcelError, Unreadable, relationship_targets,
                                    relationships_part)
 
 __all__ = [
-    "MARKER_PROPERTY",
     "ERROR_CODES",
     "ExcelError",
     "CellKey",
     "LoadedWorkbook",
     "default_output_path",
     "check_output_path",
-    "check_target",
-    "write_atomic",
-    "is_tolalloc_output",
     "save_workbook",
     "backup_path",
     "replace_in_place",
@@ -92,9 +89,6 @@ __all__ = [
     "detect_losses",
     "load_for_update",
 ]
-
-#: Custom document property that marks a workbook written by tolalloc; its value is the version.
-MARKER_PROPERTY = "tolalloc.output"
 
 #: (sheet title, cell coordinate such as ``"B7"``)
 CellKey = tuple[str, str]
@@ -197,83 +191,6 @@ def _check_output_path(path: str | os.PathLike, *, input_path: str | os.PathLike
     return path
 
 
-def check_target(path: str | os.PathLike, *, overwrite: bool = False,
-                 ours: Callable[[Path], bool] | None = None, what: str = "the output",
-                 other: str = "choose another file with -o") -> Path:
-    """The rules of every file tolalloc writes (the results workbook, a report, a summary);
-    return ``path``.  Only :func:`os.lstat` / :func:`os.stat` look at it, so a FIFO in its
-    place is never opened.
-
-    what : how the messages call the file ('the report'); other : the way out they offer
-    ours : whether an existing regular file was written by tolalloc (then it is replaced
-        without ``overwrite``); None: the caller checks that itself
-
-    Raises
-    ------
-    OutputError  if ``path`` is a symbolic link (also a dangling one) and ``overwrite`` is
-        false, a folder, not a regular file (a pipe, a device, a socket: even with
-        ``overwrite``), in a missing or read-only folder, cannot be looked at (a name too long),
-        or exists, is not ``ours`` and ``overwrite`` is false
-    """
-    path = Path(path)
-    name = what[:1].upper() + what[1:]
-    try:
-        link = path.is_symlink()
-        if link and not overwrite:
-            raise OutputError(f"{name} '{path}' is a symbolic link to '{os.path.realpath(path)}'; "
-                              "tolalloc does not write through a link unless asked: pass --force "
-                              f"to write to where it points, or {other}.")
-        info = os.stat(path) if path.exists() else None
-        if info is not None and stat.S_ISDIR(info.st_mode):
-            raise OutputError(f"{name} '{path}' is a folder; {other}.")
-        if info is not None and not stat.S_ISREG(info.st_mode):
-            raise OutputError(f"{name} '{path}' is not a regular file (a pipe, a device or a "
-                              f"socket); tolalloc writes only files: {other}.")
-        target = Path(os.path.realpath(path)) if link else path
-        folder = target.parent if str(target.parent) else Path(".")
-        if not folder.is_dir():
-            raise OutputError(f"The folder '{folder}' of {what} does not exist; create it or "
-                              f"{other}.")
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise OutputError(f"The folder '{folder}' is not writable; {other}.")
-        if info is not None and not overwrite and ours is not None and not ours(path):
-            raise OutputError(f"'{path}' already exists and was not written by tolalloc; pass "
-                              f"--force to replace it, or {other}.")
-    except OSError as error:
-        raise OutputError(f"{name} '{path}' cannot be used ({error.strerror or error}); "
-                          f"{other}.") from None
-    return path
-
-
-def is_tolalloc_output(path: str | os.PathLike) -> bool:
-    """Return whether ``path`` is a workbook carrying tolalloc's :data:`MARKER_PROPERTY`.
-
-    Reads only ``docProps/custom.xml`` of the package; a file that is not a zip package is not
-    a tolalloc output.
-    """
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):  # a FIFO would block the open
-            return False
-        with zipfile.ZipFile(path) as archive:
-            part = _content_part(archive, "docProps/custom.xml")
-            if part is None:
-                return False
-            root = SafeET.fromstring(archive.read(part))
-    except (OSError, zipfile.BadZipFile, SafeET.ParseError, NotImplementedError, RuntimeError,
-            EOFError, ValueError):
-        return False
-    return any(el.get("name") == MARKER_PROPERTY for el in root)
-
-
-def _content_part(archive: zipfile.ZipFile, name: str) -> str | None:
-    """Return the archive member called ``name`` (zip names are case-sensitive, OPC names are not)."""
-    lowered = name.lower()
-    for member in archive.namelist():
-        if member.lower() == lowered:
-            return member
-    return None
-
-
 # --------------------------------------------------------------------------------------------
 # Saving
 # --------------------------------------------------------------------------------------------
@@ -353,7 +270,7 @@ def _fill_sheet_xml(xml: bytes, values: Mapping[bytes, tuple[bytes, bytes]], she
 
 def _relationship_targets(archive: zipfile.ZipFile, part: str) -> list[tuple[str, str, str]]:
     """Return (id, type, absolute target part) of the relationships of ``part`` (internal only)."""
-    member = _content_part(archive, relationships_part(part))
+    member = content_part(archive, relationships_part(part))
     if member is None:
         return []
     with archive.open(member) as stream:
@@ -371,7 +288,7 @@ def sheet_parts(archive: zipfile.ZipFile) -> dict[str, str]:
         if kind.endswith("/officeDocument"):
             workbook_part = target
     targets = {rid: target for rid, _, target in _relationship_targets(archive, workbook_part)}
-    root = SafeET.fromstring(archive.read(_content_part(archive, workbook_part) or workbook_part))
+    root = SafeET.fromstring(archive.read(content_part(archive, workbook_part) or workbook_part))
     result = {}
     for element in root.iter():
         if _local(element.tag) == "sheet":
@@ -412,62 +329,6 @@ def _post_process(raw: bytes, destination, cached_values: Mapping[CellKey, objec
 
 
 #: a temporary file of ours older than this was left by a killed run and is removed
-STALE_TEMPORARY_SECONDS = 15 * 60
-_TEMPORARY = re.compile(r"^\..+\.[0-9a-f]{8}\.tmp$")
-
-
-def remove_stale_temporaries(path: Path) -> list[Path]:
-    """Delete ``.NAME.xxxxxxxx.tmp`` files beside ``path`` (the pattern of
-    :func:`_temporary_beside`) older than :data:`STALE_TEMPORARY_SECONDS`: a run killed before
-    its atomic rename leaves one; a run in progress renames its own within seconds."""
-    folder = path.parent if str(path.parent) else Path(".")
-    prefix = f".{path.name}."
-    removed = []
-    try:
-        entries = list(os.scandir(folder))
-    except OSError:
-        return removed
-    now = time.time()
-    for entry in entries:
-        if not (entry.name.startswith(prefix) and _TEMPORARY.match(entry.name)):
-            continue
-        try:
-            if entry.is_file(follow_symlinks=False) and \
-                    now - entry.stat(follow_symlinks=False).st_mtime > STALE_TEMPORARY_SECONDS:
-                os.unlink(entry.path)
-                removed.append(Path(entry.path))
-        except OSError:
-            continue
-    return removed
-
-
-def _temporary_beside(path: Path) -> tuple[Path, int]:
-    """Create a new empty file in ``path``'s folder (mode 0666 minus umask); return it and its fd."""
-    remove_stale_temporaries(path)
-    for _ in range(100):
-        candidate = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-        try:
-            return candidate, os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except OSError as error:
-            raise OutputError(f"Cannot write in the folder of '{path}': {error.strerror or error}; "
-                              "check its permissions, or choose another file with -o.") from error
-    raise OutputError(f"Cannot create a temporary file beside '{path}'; clean up .{path.name}.*.tmp files.")
-
-
-def _fsync_folder(folder: Path) -> None:
-    if not hasattr(os, "O_DIRECTORY"):
-        return
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some file systems refuse fsync on folders; the data itself is already synced
-    finally:
-        os.close(fd)
-
-
 def save_workbook(workbook: Workbook, path: str | os.PathLike, *,
                   cached_values: Mapping[CellKey, object] | None = None,
                   recalc_on_load: bool = True, mark_as_output: bool = True,
@@ -507,58 +368,6 @@ def save_workbook(workbook: Workbook, path: str | os.PathLike, *,
             handle.write(buffer.getvalue())
 
     write_atomic(path, write, follow_link=follow_link)
-
-
-#: what :func:`_temporary_beside` adds to a name: ``.NAME.xxxxxxxx.tmp``
-TEMPORARY_EXTRA = len(".") + len(".00000000.tmp")
-
-
-def write_atomic(path: str | os.PathLike, data: bytes | Callable[[io.BufferedWriter], None], *,
-                 follow_link: bool = True) -> Path:
-    """Write ``data`` (bytes, or a function writing to a binary file) to ``path``: every file
-    tolalloc writes is written here, after :func:`check_target` (or the batch folder's check).
-
-    The bytes go to a new temporary file in the target's folder, are fsynced and moved over
-    the target with :func:`os.replace` (its permissions kept), so a failure leaves the target
-    as it was and a reader never sees half a file.  A symbolic link (allowed by ``--force``)
-    is followed when ``follow_link`` (the user named it: the file it points to is replaced,
-    the link kept), else the link itself is replaced (a batch's own files in its folder).
-    Return the path written.
-
-    Raises
-    ------
-    OutputError  if the file cannot be written (the target is left as it was)
-    """
-    path = Path(path)
-    if follow_link and path.is_symlink():
-        path = Path(os.path.realpath(path))  # update the file the link points to, keep the link
-    try:
-        info = os.lstat(path)
-    except OSError:
-        info = None
-    mode = stat.S_IMODE(info.st_mode) if info is not None and stat.S_ISREG(info.st_mode) else None
-    temporary, fd = _temporary_beside(path)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            if callable(data):
-                data(handle)
-            else:
-                handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        if mode is not None:
-            os.chmod(temporary, mode)
-        os.replace(temporary, path)
-    except OSError as error:
-        temporary.unlink(missing_ok=True)
-        raise OutputError(f"Cannot write '{path}': {error.strerror or error}; close the file if an "
-                          "application has it open, check the folder's permissions and free "
-                          "space, or choose another file.") from error
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    _fsync_folder(path.parent if str(path.parent) else Path("."))
-    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -730,7 +539,7 @@ class _Finding:
 
 def _drawing_findings(archive, part: str, sheet: str, pillow: bool) -> list[_Finding]:
     """Classify the objects of one DrawingML part (ECMA-376 Part 1, 20.5)."""
-    member = _content_part(archive, part)
+    member = content_part(archive, part)
     if member is None:
         return []
     root = SafeET.fromstring(archive.read(member))
@@ -785,7 +594,7 @@ _EXT_BLOCK = re.compile(rb'<(?P<prefix>[\w.-]+:)?ext\b[^>]*?uri="(?P<uri>[^"]*)"
 
 def _sheet_findings(archive, sheet: str, part: str, pillow: bool) -> list[_Finding]:
     findings: list[_Finding] = []
-    member = _content_part(archive, part)
+    member = content_part(archive, part)
     if member is None:
         return findings
     xml = archive.read(member)
@@ -812,7 +621,7 @@ def _sheet_findings(archive, sheet: str, part: str, pillow: bool) -> list[_Findi
         if kind == "drawing":
             findings.extend(_drawing_findings(archive, target, sheet, pillow))
         elif kind == "vmlDrawing":
-            vml_member = _content_part(archive, target)
+            vml_member = content_part(archive, target)
             if vml_member is not None:
                 types = {t.decode() for t in _VML_OBJECT.findall(archive.read(vml_member))} - {"Note"}
                 if types:

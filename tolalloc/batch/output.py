@@ -21,7 +21,7 @@ the folder's file system could not hold ``.STEM.results.xlsx.xxxxxxxx.tmp``. The
 old ``manifest.json`` is removed before anything is written and the new one is written last
 (:mod:`tolalloc.manifest`: the run, every file written with its SHA-256), so a run killed
 half-way leaves a folder that reads as incomplete. Every file is written atomically
-(:func:`tolalloc.xlsxio.write_atomic`); a link planted in the folder is refused without
+(:func:`tolalloc.files.write_atomic`); a link planted in the folder is refused without
 ``--force`` and replaced, never written through, with it.
 
 The summary workbook's sheets are laid out like the writer's result sheets (title row 1,
@@ -55,13 +55,15 @@ from openpyxl.worksheet.worksheet import Worksheet
 
 from .. import __version__
 from ..errors import InputError, OutputError
+from ..files import is_tolalloc_output, write_atomic
 from ..formatting import percent, percent_to
 from ..iotools import open_regular, read_regular
 from ..manifest import MANIFEST, write_manifest
 from ..sheets import (FORMULA_TRIGGERS, HEADER_ROW, LIMIT_FILL, LIMIT_FONT, OUTPUT_FORMAT,
-                      TOP_FILL, YIELD_FORMAT, Book, Column, Formula, collector_paused,
-                      finish_chart, heading, release)
-from ..xlsxio import check_output_path, is_tolalloc_output, save_workbook, write_atomic
+                      TOP_FILL, YIELD_FORMAT, Book, Column, Formula, finish_chart, heading,
+                      release)
+from ..workers import collector_paused
+from ..xlsxio import check_output_path, save_workbook
 from .result import OUTPUT_ERROR, WORKBOOK, BatchEntry, BatchResult
 
 CONSOLIDATED_SHEET = "Consolidated"

@@ -7,7 +7,7 @@ Files, folders (their workbook files, not their subfolders: .xlsx, .xlsm, .xls, 
 .tsv) and glob patterns, in the order given (a folder's files and a pattern's matches by name).
 tolalloc's own outputs are never inputs, so running the same command twice gives the same
 batch, wherever they lie: any workbook that carries tolalloc's output marker
-(:func:`tolalloc.xlsxio.is_tolalloc_output`: a results workbook, a summary, a results copy
+(:func:`tolalloc.files.is_tolalloc_output`: a results workbook, a summary, a results copy
 under another name; recognised by that marker, never by the name, so a supplier's own
 ``X.results.xlsx`` is an input), a batch summary CSV (by its header), JSON documents, the base
 itself, lock files and hidden files; a file named twice is taken once. A folder's or a
@@ -45,9 +45,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..files import TEMPORARY_EXTRA, is_tolalloc_output
 from ..iotools import file_sha256
 from ..pipeline import RunOptions
-from ..xlsxio import TEMPORARY_EXTRA, is_tolalloc_output
 from .output import is_summary_csv
 from .result import COMBINATION, SUPPLIER, WORKBOOK, Skipped, Source
 
@@ -266,7 +266,7 @@ def _combination_members(text: str) -> list[Path]:
 
 
 #: the longest ending a batch puts after an output stem: '.results.xlsx', inside the name of
-#: the temporary file it is written through (``.NAME.xxxxxxxx.tmp``, xlsxio.write_atomic)
+#: the temporary file it is written through (``.NAME.xxxxxxxx.tmp``, files.write_atomic)
 LONGEST_ENDING = len(".results.xlsx") + TEMPORARY_EXTRA
 
 

@@ -69,11 +69,11 @@ from pathlib import Path
 from .. import document as layout
 from ..document import DOCUMENT_VERSION, LEGACY_ERROR_PREFIX
 from ..errors import InputError
+from ..files import is_tolalloc_output
 from ..iotools import ReadLimits, file_sha256, load_book, read_regular
 from ..manifest import MANIFEST, read_manifest
 from ..rare import method_of_words
 from ..verdict import STATUSES
-from ..xlsxio import is_tolalloc_output
 from ..schema import (OUTPUT_SHEET, RARE_YIELD_SHEET, SOBOL_SHEET, YIELD_METHOD_WORDS,
                       normalise)
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 from .. import __version__, capability
 from ..errors import OutputError
+from ..files import check_target, write_atomic
 from ..iotools import read_regular
-from ..sheets import collector_paused
-from ..xlsxio import check_target, write_atomic
+from ..workers import collector_paused
 from . import formatting
 from .readback import Loaded, load
 from .outputs_view import outputs_view
@@ -493,7 +493,7 @@ def write_pdf(html: str, path: str | os.PathLike) -> int:
     except (ImportError, OSError) as error:  # OSError: the Pango libraries are missing
         raise OutputError(f"The PDF needs WeasyPrint and its Pango libraries ({error}). "
                           f"{PDF_INSTALL}.") from None
-    with collector_paused():  # WeasyPrint's boxes and styles (tolalloc.sheets)
+    with collector_paused():  # WeasyPrint's boxes and styles (tolalloc.workers)
         document = weasyprint.HTML(string=html,
                                    url_fetcher=_data_only_fetcher(weasyprint)).render()
         data = document.write_pdf()
@@ -535,7 +535,7 @@ def check_report_path(target: str | os.PathLike, source=None, overwrite: bool = 
     Raises
     ------
     OutputError  if it is the source itself, is named as the other kind of report, or breaks
-        a rule of every output (:func:`tolalloc.xlsxio.check_target`: a link or an existing
+        a rule of every output (:func:`tolalloc.files.check_target`: a link or an existing
         file tolalloc did not write without ``overwrite``, a folder, a pipe or device, a
         missing folder)
     """

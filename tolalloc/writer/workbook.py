@@ -16,7 +16,8 @@ from ..errors import OutputError
 from ..iotools import file_sha256
 from ..results import OutputsRunResult, RunResult
 from ..schema import CONTRIBUTORS_SHEET, OUTPUT_SHEET, RARE_YIELD_SHEET, SOBOL_SHEET, normalise
-from ..sheets import Book, TableLocation, collector_paused, release
+from ..sheets import Book, TableLocation, release
+from ..workers import collector_paused
 from ..xlsxio import (CellKey, check_output_path, default_output_path, load_for_update,
                       replace_in_place, save_workbook)
 from .common import allocation_ran, simulated_bands
