@@ -4,7 +4,8 @@ whether an existing workbook is its own (:func:`is_tolalloc_output`, by the mark
 :data:`MARKER_PROPERTY` that tolalloc.xlsxio writes into every results workbook).
 
 Apart from the spreadsheet engine: the report, a batch's files, a manifest and the cached
-templates are written here without openpyxl, which only tolalloc.xlsxio loads.
+templates are written here without loading openpyxl, which the workbook modules
+(tolalloc.xlsxio, tolalloc.sheets) import.
 """
 from __future__ import annotations
 
