@@ -98,10 +98,11 @@ def _differences(now, before, path: str = "") -> list[str]:
     1e-12 absolute) count as the same. The copies were written on the newest numpy / scipy;
     the lowest declared versions sum and round in another order, in the last bits. The
     sampler's arithmetic is float32 (tolalloc.distributions), and numpy's float32 sin, cos
-    and log take another SIMD path on another CPU (AVX-512 or AVX2), equal to an ulp or
-    two: on an AVX2 machine against the copies' AVX-512 one, the RV sample's Monte Carlo
-    minimum moved by 4.5e-7 of itself, and a part moved across a limit changed the standard
-    deviation of an as-measured bootstrap's yields by 2.0e-6 of itself. Likewise a
+    and log take another SIMD path on another CPU, equal to an ulp or two: on an AVX2
+    machine (numpy's X86_V3, no X86_V4 / AVX-512) against the one the copies were written
+    on (where the suite passed to 1e-9), the RV sample's Monte Carlo minimum moved by 4.5e-7
+    of itself, and a part moved across a limit changed the standard deviation of an
+    as-measured bootstrap's yields by 2.0e-6 of itself. Likewise a
     histogram's counts are the same when they add up to the same total and their running
     sums are within 2 of each other: a sample moved across a bin edge (one of the
     as-measured histogram of pins-acme.json did)."""
