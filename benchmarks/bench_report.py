@@ -170,13 +170,17 @@ PROCESS_FLOOR = ("import numpy, jinja2, matplotlib.figure, matplotlib.backends.b
                  "PIL.Image, weasyprint")
 
 
+def report_command(source: Path, pdf: Path) -> list[str]:
+    """The whole process measured: `tolalloc report SOURCE --pdf PDF`."""
+    return [sys.executable, "-m", "tolalloc", "report", str(source), "--pdf", str(pdf), "--force"]
+
+
 def process_cpu(source: Path, folder: Path, repeat: int) -> dict[str, list[float]]:
     """Wall and CPU time [s] of the whole `tolalloc report SOURCE --pdf` process and of its
     floor (:data:`PROCESS_FLOOR`), run in turn after a warm-up of each."""
     environment = child_environment(str(folder / "pycache"))
-    tool = [sys.executable, "-m", "tolalloc", "report", str(source), "--pdf",
-            str(folder / "process.pdf"), "--force"]
-    return measure(tool, [sys.executable, "-c", PROCESS_FLOOR], repeat, environment)
+    return measure(report_command(source, folder / "process.pdf"),
+                   [sys.executable, "-c", PROCESS_FLOOR], repeat, environment)
 
 
 def process_instructions(source: Path, folder: Path) -> dict[str, int]:
@@ -187,8 +191,7 @@ def process_instructions(source: Path, folder: Path) -> dict[str, int]:
     the counts repeatable; the bytecode and the templates are cached by a run before."""
     environment = child_environment(str(folder / "pycache"))
     environment.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", PYTHONHASHSEED="0")
-    tool = [sys.executable, "-m", "tolalloc", "report", str(source), "--pdf",
-            str(folder / "counted.pdf"), "--force"]
+    tool = report_command(source, folder / "counted.pdf")
     subprocess.run(tool, cwd=ROOT, env=environment, check=True, capture_output=True)
     counts = {}
     for name, command in (("tool", tool), ("floor", [sys.executable, "-c", PROCESS_FLOOR])):

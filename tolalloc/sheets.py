@@ -25,8 +25,8 @@ and number format with the workbook once and copies its style record into every 
 was most of the writer's own time on 20,000 rows). :func:`existing_cells` visits the cells a
 sheet holds, never the whole used range: one stray cell at XFD1048576 makes openpyxl's
 ``iter_rows`` create 1.7e10 cells. A new cell is made with its shared style record directly
-(:meth:`Book.put`), and :func:`tolalloc.workers.collector_paused` keeps Python's garbage collector from visiting
-every cell object again and again while a large workbook is built.
+(:meth:`Book.put`), and :func:`tolalloc.workers.collector_paused` keeps Python's garbage
+collector from visiting every cell object again and again while a large workbook is built.
 """
 from __future__ import annotations
 

@@ -17,9 +17,9 @@ openpyxl is the only spreadsheet engine used at run time; this module closes thr
   by :func:`tolalloc.files.check_target` (regular files only, by a stat; a link only with
   ``--force``) and written by :func:`tolalloc.files.write_atomic`: to a temporary file in the
   target's folder, fsynced and moved over the target with :func:`os.replace`, so a failure
-  leaves the target untouched.  The input is
-  never written except by :func:`replace_in_place`, which keeps a backup first (the newest
-  ``IN.xlsx.bak``, the earlier ones ``IN.xlsx.2.bak`` and ``IN.xlsx.3.bak``).  Outputs carry a
+  leaves the target untouched.  The input is never written except by
+  :func:`replace_in_place`, which keeps a backup first (the newest ``IN.xlsx.bak``, the
+  earlier ones ``IN.xlsx.2.bak`` and ``IN.xlsx.3.bak``).  Outputs carry a
   marker (the custom document property :data:`MARKER_PROPERTY`, shown by Excel under File >
   Properties > Custom and kept when Excel or LibreOffice re-save the file) so that tolalloc
   replaces its own earlier results without ``--force`` but never silently overwrites someone
