@@ -392,6 +392,30 @@ def test_the_histogram_draws_each_piece_in_its_colour_to_its_bins_count(monkeypa
         assert above == (rgb(plots.TAIL) if outside else (255, 255, 255)), x
 
 
+@pytest.mark.parametrize("shares", [[0.17, 0.06], [0.013, 0.004]])
+def test_a_percent_axis_labels_each_tick_with_its_own_value(monkeypatch, shares):
+    """The Pareto's bottom axis, 0 .. 17 % (ticks every 2.5 %) and 0 .. 1.3 % (every 0.2 %),
+    and its cumulative axis: each drawn label is the value at its tick, as the axis places it
+    (a fixed 0 decimals once printed the 2.5 % tick as "2%" and 7.5 % as "8%")."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from tolalloc.htmlreport import plots
+
+    drawn = []
+    monkeypatch.setattr(plots, "_image", lambda figure, dpi: drawn.append(figure) or b"")
+    plots.pareto(["a", "b"], shares, "Pareto", "variance share", dpi=50)
+    FigureCanvasAgg(drawn[0]).draw()
+    for ax in drawn[0].axes:
+        ticks = [t for t in ax.xaxis.get_major_ticks()
+                 if ax.get_xlim()[0] <= t.get_loc() <= ax.get_xlim()[1]]
+        assert len(ticks) >= 3
+        for tick in ticks:
+            label = tick.label1.get_text() or tick.label2.get_text()
+            assert label.endswith("%") and float(label[:-1]) == pytest.approx(
+                tick.get_loc(), abs=1e-9), (label, tick.get_loc())
+    assert plots._percent(-0.0) == "0%" and plots._percent(99.25) == "99.25%"
+
+
 @pytest.mark.parametrize("enabled", [True, False])
 def test_write_pdf_pauses_the_garbage_collector_and_restores_it(tmp_path, monkeypatch,
                                                                 enabled):

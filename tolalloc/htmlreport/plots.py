@@ -29,7 +29,7 @@ import numpy as np
 matplotlib.use("Agg")  # no display; the SVG canvas is used for saving
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import FuncFormatter, MaxNLocator, PercentFormatter  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from .formatting import LABEL_CHARACTERS, shown  # noqa: E402
@@ -83,6 +83,13 @@ TICK_LABEL_CHARACTERS = 32
 def _tick_label(text) -> str:
     """An ID or name from a file as a tick label: cut to :data:`TICK_LABEL_CHARACTERS`."""
     return shown(text, TICK_LABEL_CHARACTERS)
+
+
+def _percent(value: float, position=None) -> str:
+    """A percent axis's tick label with the decimals its tick needs (up to 4): the ticks of a
+    0 .. 15 % axis sit at 2.5 % steps, which a fixed 0 decimals printed as 2 %, 8 %, 12 %."""
+    text = f"{value:.4f}".rstrip("0").rstrip(".")
+    return f"{'0' if text == '-0' else text}%"
 
 
 #: the metadata matplotlib writes by default, left out (no date: the same numbers give the
@@ -284,7 +291,7 @@ def pareto(labels: Sequence[str], shares: Sequence[float], title: str, what: str
         ax.set_yticks(positions, labels)
         ax.invert_yaxis()
         ax.set_ylim(n - 0.5, -0.5)
-        ax.xaxis.set_major_formatter(PercentFormatter(decimals=0))
+        ax.xaxis.set_major_formatter(FuncFormatter(_percent))
         ax.set_xlabel(what)
         ax.grid(axis="y", visible=False)
         cumulative, total = [], 0.0
@@ -296,7 +303,7 @@ def pareto(labels: Sequence[str], shares: Sequence[float], title: str, what: str
                   linewidth=1.2)
         # total Sobol indices sum to more than 1 where rows interact
         twin.set_xlim(0, max(105, 1.02 * max(cumulative, default=0)))
-        twin.xaxis.set_major_formatter(PercentFormatter(decimals=0))
+        twin.xaxis.set_major_formatter(FuncFormatter(_percent))
         twin.set_xlabel("cumulative share", color=ACCENT)
         twin.tick_params(axis="x", colors=ACCENT)
         twin.spines["top"].set_visible(True)
@@ -394,7 +401,7 @@ def batch_yields(labels: Sequence[str], yields: Sequence[float],
         ax.set_xlim(max(0.0, low - 0.08 * (100 - low) - 0.5), 100.5)
         ax.set_yticks(positions, labels)
         ax.set_ylim(n - 0.5, -0.9)
-        ax.xaxis.set_major_formatter(PercentFormatter(decimals=1 if low > 95 else 0))
+        ax.xaxis.set_major_formatter(FuncFormatter(_percent))
         ax.set_xlabel("Monte Carlo yield with its 95 % interval")
         ax.grid(axis="y", visible=False)
         ax.set_title("Yield per supplier", loc="left")
