@@ -99,6 +99,31 @@ def test_allocation_is_verified_on_the_formula(tmp_path):
     assert result.monte_carlo.failures == 0  # every simulated unit of the verified bands fits
 
 
+def test_a_row_kept_for_a_zero_slope_is_not_said_to_leave_the_output_unchanged(tmp_path):
+    """The worked example's position rows have slope 0 at their nominal (a square root's kink),
+    so the linear allocation keeps their bands; the report must not say that such a band does
+    not change the output: the closed form (tolalloc.formula_example) gives the allocated
+    bands' true worst case min as (bore - pin)_min / 2 - sqrt(2) * 2 * 0.005 with them and
+    (bore - pin)_min / 2 with them zero."""
+    from tolalloc.formula_model import ZERO_SLOPE
+
+    path = tmp_path / "pin.xlsx"
+    formula_example.write_workbook(path)
+    wb = openpyxl.load_workbook(path)
+    wb["Settings"].append(["method", "least-cost"])
+    wb.save(path)
+    result = run(read_workbook(path), RunOptions(samples=2000, seed=1))
+    assert result.allocation.status == "optimal"
+    rows = {r.id: r for r in result.allocation.rows}
+    positions = ("xb", "yb", "xp", "yp")
+    assert all(rows[i].at_limit == "zero-sensitivity" and rows[i].reason == ZERO_SLOPE
+               for i in positions)
+    gap = (rows["bore"].lower - rows["pin"].upper) / 2  # the smallest diameter difference / 2
+    low = result.allocated_evaluation.worst_case["total"][0]
+    assert low == pytest.approx(gap - math.sqrt(2) * 2 * 0.005, abs=1e-9)
+    assert gap - low > 0.014  # the kept bands move the output's worst case by 0.0141 mm
+
+
 def test_formula_errors_are_located(tmp_path):
     path = _book(tmp_path / "bad.xlsx", [("model", "formula"), ("output_formula", "=SQRTT(A)+B"),
                                          ("lower_limit", 0), ("upper_limit", 1)], ROWS)

@@ -15,6 +15,7 @@ from scipy.optimize import minimize
 from scipy.stats import norm
 
 from tolalloc.allocation import allocate_outputs
+from tolalloc.formula_model import ZERO_SLOPE
 from tolalloc.pipeline import RunOptions, run_outputs
 from tolalloc.project import shared_outputs
 from tolalloc.reader import read_workbook
@@ -246,7 +247,7 @@ def test_the_pin_s_two_gaps_cannot_both_be_met_while_its_offsets_are_kept(tmp_pa
         "after 1 re-linearisation at the new bands' centres, to make room for the formulas' "
         "curvature)")
     kept = {r.id: r.reason for r in allocation.rows}
-    assert all(kept[i] == "zero sensitivity in every output" for i in ("xb", "yb", "xp", "yp"))
+    assert all(kept[i] == ZERO_SLOPE for i in ("xb", "yb", "xp", "yp"))  # slope 0, not no effect
     assert not any(w.startswith("Each output is judged twice") for w in multi.warnings)
 
 

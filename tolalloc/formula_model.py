@@ -146,10 +146,32 @@ def _kept(rows) -> tuple:
                                      width=r.old_upper - r.old_lower, cost=None) for r in rows)
 
 
+#: why a row whose slope is zero where the formula is linearised keeps its band: unlike a
+#: linear stack's zero-sensitivity row, its band can still move the output (the pin-in-bore
+#: clearance's position rows, zero slope at their nominal through a square root's kink, take
+#: its true worst case from 0.0141 to 0 mm)
+ZERO_SLOPE = ("zero slope where the formula is linearised (the bands' centres): its band is "
+              "kept; the formula's true worst case and its Monte Carlo include it")
+
+
+def _zero_slope(rows) -> tuple:
+    """The allocated rows, each kept for a zero linear sensitivity with :data:`ZERO_SLOPE`."""
+    return tuple(dataclasses.replace(r, reason=ZERO_SLOPE) if r.at_limit == "zero-sensitivity"
+                 else r for r in rows)
+
+
 def allocate(stack: Stack, formula, lower: float, upper: float, *, method: str, criterion: str,
              yield_target: float):
     """(AllocationResult, allocated stack or None): the linear allocation, verified and
-    re-linearised on the formula (module docstring)."""
+    re-linearised on the formula (module docstring); a row kept for a zero slope says so
+    (:data:`ZERO_SLOPE`)."""
+    result, allocated = _allocate(stack, formula, lower, upper, method=method,
+                                  criterion=criterion, yield_target=yield_target)
+    return dataclasses.replace(result, rows=_zero_slope(result.rows)), allocated
+
+
+def _allocate(stack: Stack, formula, lower: float, upper: float, *, method: str,
+              criterion: str, yield_target: float):
     z = coverage_factor(yield_target, math.isfinite(lower) and math.isfinite(upper)) \
         if criterion == "statistical" else 0.0
     rows, unit = stack.contributors, stack.unit
@@ -199,6 +221,13 @@ def allocate(stack: Stack, formula, lower: float, upper: float, *, method: str, 
 
 def allocate_outputs(stack: Stack, outputs: Sequence[Output], *, method: str, criterion: str
                      ) -> JointAllocation:
+    """:func:`_allocate_outputs`, a row kept for a zero slope saying so (:data:`ZERO_SLOPE`)."""
+    result = _allocate_outputs(stack, outputs, method=method, criterion=criterion)
+    return dataclasses.replace(result, rows=_zero_slope(result.rows))
+
+
+def _allocate_outputs(stack: Stack, outputs: Sequence[Output], *, method: str, criterion: str
+                      ) -> JointAllocation:
     """The joint allocation of formula outputs (tolalloc.allocation.allocate_outputs of each
     formula linearised), verified and re-linearised on every formula as :func:`allocate` does
     for one: every output's window narrowed by what its formula overshot, every formula
