@@ -427,3 +427,23 @@ def test_a_report_path_named_as_the_other_kind_is_refused(capsys, tmp_path):
     assert "but is named .HTML: write that file with -o (tolalloc report) or --report " \
         "(tolalloc run)" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rv.xlsx"]
+
+
+def test_the_set_examples_of_the_help_and_the_readme_are_accepted(capsys, sample):
+    """Every `--set KEY=VALUE` with a concrete value that `--help` or the README gives is read
+    on the RV sample by `check` (the help's example once set method=statistical, a criterion's
+    value, and exited 2); placeholders such as KEY=VALUE or max_seconds=N are left out."""
+    import re
+
+    from tolalloc.cli import build_parser
+
+    helps = [action.help for group in build_parser()._subparsers._group_actions
+             for sub in group.choices.values() for action in sub._actions
+             if action.dest == "set"]
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    found = {m.groups() for text in [*helps, readme]
+             for m in re.finditer(r"--set ([a-z_0-9]+)=([a-z0-9.+-]+)\b(?![A-Za-z])", text)}
+    examples = {(key, value) for key, value in found if not value.isupper()}
+    assert helps and ("criterion", "statistical") in examples, examples
+    arguments = [a for key, value in sorted(examples) for a in ("--set", f"{key}={value}")]
+    assert main(["check", str(sample), *arguments]) == 0, capsys.readouterr().err

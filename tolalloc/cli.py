@@ -129,7 +129,7 @@ def _reading_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--upper", type=float, metavar="U", help="upper limit of the output window")
     group.add_argument("--set", type=setting, action="append", default=[], metavar="KEY=VALUE",
                        help="a Settings key and its value, as in the Settings sheet (overrides "
-                            "it; repeatable): --set pin_radius=3 --set method=statistical")
+                            "it; repeatable): --set pin_radius=3 --set criterion=statistical")
     group.add_argument("--columns", type=Path, metavar="FILE",
                        help="map the sheet's headers onto tolalloc's: one 'their header, our "
                             "column' per line")
