@@ -407,3 +407,35 @@ def test_a_title_block_unit_beside_a_settings_sheet_is_a_legend_and_other_keys_a
         "Contributors!B1: the title block's 'Units' = 'µm' is read as the unit of 'Nominal', "
         "'Lower', 'Upper' (their headers give none): um, not the sheet's mm; a unit in a header "
         "(Lower [mm]) or a row's Unit says otherwise")
+
+
+def test_lengths_read_in_a_non_mm_output_unit_are_a_warning(tmp_path, capsys):
+    """output_unit um and no length_unit: a 20.024 mm bore written as 20.024 is read as
+    20.024 um. The rule is the README's (lengths take the output unit), but a person reads
+    mm, so the run says it among its warnings, at the cell, not only as a reading note: the
+    gap [0.016, 0.032] in the output unit by hand (20.024 - 20.000 -+ 0.008)."""
+    path = _save(tmp_path / "um.xlsx",
+                 [("model", "linear"), ("lower_limit", 0), ("upper_limit", 20),
+                  ("output_unit", "um")],
+                 [["ID", "Nominal", "Lower", "Upper", "Sensitivity"],
+                  ["Housing", 20.024, -0.004, 0.004, 1], ["Shaft", 20.0, -0.004, 0.004, -1]])
+    document = _run_json(capsys, path)
+    assert document["worst_case"]["min"] == pytest.approx(0.016, abs=1e-9)
+    assert document["worst_case"]["max"] == pytest.approx(0.032, abs=1e-9)
+    assert "Settings!B5: lengths without a unit (Nominal, bands, limits) are read in um, the " \
+           "output unit, not mm; set length_unit to say otherwise" in document["warnings"]
+
+
+def test_a_row_unit_that_leaves_the_nominal_in_the_sheet_unit_is_a_warning(tmp_path, capsys):
+    """A Unit column of 'in' applies to the deviations only; the Nominal is read in the sheet's
+    mm (the README's rule). A person may read the Nominal in inches too, so the run warns once,
+    at the Nominal header, naming the rows: deviations 0.002 in = 0.0508 mm by hand."""
+    path = _save(tmp_path / "in.xlsx", WINDOW,
+                 [["ID", "Nominal", "Lower", "Upper", "Unit", "Sensitivity"],
+                  ["A", 2.0, -0.002, 0.002, "in", 1], ["B", 1.99, -0.001, 0.001, "in", -1]])
+    document = _run_json(capsys, path)
+    bands = {c["id"]: (c["lower"], c["upper"]) for c in document["contributors"]}
+    assert bands["A"] == pytest.approx((-0.0508, 0.0508), abs=1e-12)
+    assert ("Contributors!B1: 2 rows with Unit in (B2, B3): the Unit applies to the deviations; "
+            "their Nominals are read in mm (the sheet's length unit); write 'Nominal [in]' or "
+            "set length_unit if they are in in too") in document["warnings"]

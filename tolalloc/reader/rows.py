@@ -44,6 +44,8 @@ class RowReader(BandReader):
         self.outputs = False
         #: the IDs of the rows read without a Distribution (uniform, the default)
         self.uniform: list[str] = []
+        #: row Unit -> the Nominal cells read in the sheet's length unit, not in that Unit
+        self.nominal_in_sheet_unit: dict[str, list[str]] = {}
 
     def read(self, r: int) -> Contributor | None:
         ctx = self.ctx
@@ -113,10 +115,7 @@ class RowReader(BandReader):
                 if "nominal" in self.table.columns else None
         if row_unit is not None and row_unit != self.sheet_unit and "nominal" not in self.header_units \
                 and nominal and nominal_class is None:
-            ctx.note(self.cell(r, "nominal").ref, f"the row's Unit {row_unit} applies to its "
-                     f"deviations; its Nominal is read in {self.sheet_unit} (the sheet's length "
-                     f"unit); write 'Nominal [{row_unit}]' or set length_unit if it is in "
-                     f"{row_unit} too")
+            self.nominal_in_sheet_unit.setdefault(row_unit, []).append(self.cell(r, "nominal").ref)
         band = self.band(r, name, nominal, unit_of, shown_unit, nominal_class)
         if band is None and len(ctx.problems) == start:
             return None

@@ -308,8 +308,9 @@ def read_settings(book: Book, ctx: ReadContext, table: Table | None, options: Re
     if sheet_unit is None:
         sheet_unit = output_unit if output_unit in LENGTH_UNITS else "mm"
         if sheet_unit != "mm":
-            ctx.note(where("output_unit"), f"lengths without a unit are read in {sheet_unit} (the "
-                     "output unit); set length_unit to say otherwise")
+            ctx.warnings.append(f"{where('output_unit')}: lengths without a unit (Nominal, "
+                                f"bands, limits) are read in {sheet_unit}, the output unit, "
+                                "not mm; set length_unit to say otherwise")
     geometry = {k: values[k] for k in GEOMETRY_KEYS if values.get(k) is not None}
     if model == "rv-reducer" and not ctx.problems:
         try:

@@ -409,6 +409,15 @@ def read_contributors(table: Table, model: str, sheet_unit: str, output_unit: st
         shown = ", ".join(reader.uniform[:8]) + (" ..." if len(reader.uniform) > 8 else "")
         ctx.note(where, f"{len(reader.uniform)} row{'s' if len(reader.uniform) > 1 else ''} "
                  f"without a Distribution ({shown}) read as uniform, the default")
+    for row_unit, refs in reader.nominal_in_sheet_unit.items():
+        shown = ", ".join(ref.split("!")[-1] for ref in refs[:8]) + (" ..." if len(refs) > 8 else "")
+        header = table.columns["nominal"].header.ref
+        ctx.warnings.append(f"{header}: {len(refs)} row{'s' if len(refs) > 1 else ''} with Unit "
+                            f"{row_unit} ({shown}): the Unit applies to the deviations; "
+                            f"{'their Nominals are' if len(refs) > 1 else 'its Nominal is'} read "
+                            f"in {sheet_unit} (the sheet's length unit); write 'Nominal "
+                            f"[{row_unit}]' or set length_unit if {'they are' if len(refs) > 1 else 'it is'} "
+                            f"in {row_unit} too")
     for name, refs in sorted(reader.percent_cells.items(), key=lambda i: table.columns[i[0]].index):
         column = table.columns[name]
         shown = ", ".join(ref.split("!")[-1] for ref in refs[:8])
