@@ -439,3 +439,22 @@ def test_a_row_unit_that_leaves_the_nominal_in_the_sheet_unit_is_a_warning(tmp_p
     assert ("Contributors!B1: 2 rows with Unit in (B2, B3): the Unit applies to the deviations; "
             "their Nominals are read in mm (the sheet's length unit); write 'Nominal [in]' or "
             "set length_unit if they are in in too") in document["warnings"]
+
+
+@pytest.mark.parametrize("written", ["in (inches)", "in [inch]", "µm (microns)"])
+def test_an_output_unit_with_a_note_in_brackets_is_that_unit(tmp_path, capsys, written):
+    """'in (inches)' is the inch, as a bracketed note is left out of every key and choice: the
+    same run as with the plain spelling (it was read as a unit that is not a length, and the
+    inch rows' worst case came out in mm, 25.4 times too large)."""
+    plain = "um" if written.startswith("µ") else "in"
+    documents = []
+    for unit in (written, plain):
+        path = _save(tmp_path / "u.xlsx", [("model", "linear"), ("lower_limit", 0),
+                                           ("upper_limit", 0.02), ("output_unit", unit)],
+                     [["ID", "Nominal", "Lower", "Upper", "Sensitivity"],
+                      ["A", 2.0, -0.002, 0.002, 1], ["B", 1.99, -0.001, 0.001, -1]])
+        documents.append(_run_json(capsys, path))
+    assert documents[0]["unit"] == plain
+    assert documents[0]["worst_case"] == documents[1]["worst_case"]
+    if plain == "in":  # 2.0 - 1.99 -+ 0.003 in, by hand
+        assert documents[0]["worst_case"]["min"] == pytest.approx(0.007, abs=1e-12)

@@ -352,10 +352,12 @@ def read_settings(book: Book, ctx: ReadContext, table: Table | None, options: Re
 
 
 def _output_unit(text) -> str:
-    """The linear output unit: a length spelling made canonical ('µm' -> 'um'), else the text."""
+    """The linear output unit: a length spelling made canonical ('µm' -> 'um'), a note in
+    trailing brackets left out as in every key and choice ('in (inches)' -> 'in'; it was read
+    as a unit that is not a length, 25.4 times off), else the text."""
     if text in (None, ""):
         return "mm"
-    found = length_unit(str(text))
+    found = length_unit(str(text)) or length_unit(normalise(text))
     return found if found is not None else str(text).strip()
 
 
