@@ -458,3 +458,33 @@ def test_an_output_unit_with_a_note_in_brackets_is_that_unit(tmp_path, capsys, w
     assert documents[0]["worst_case"] == documents[1]["worst_case"]
     if plain == "in":  # 2.0 - 1.99 -+ 0.003 in, by hand
         assert documents[0]["worst_case"]["min"] == pytest.approx(0.007, abs=1e-12)
+
+
+def test_a_copied_sheet_does_not_stand_in_for_the_one_it_copies(tmp_path, capsys):
+    """Excel names a copied sheet 'Settings (2)'; the bracket is left out when sheets are
+    matched, so a copy placed first among the tabs was read in place of Settings (its window
+    [4.5, 5.5], not Settings' [4.9, 5.1]) and of Contributors, silently. The sheet spelled as
+    the template's is read whatever the tabs' order; with copies only, the read stops."""
+    rows = [["ID", "Nominal", "Lower", "Upper", "Sensitivity"], ["A", 10, -0.02, 0.02, 1],
+            ["B", 5, -0.01, 0.01, -1]]
+    path = _save(tmp_path / "copies.xlsx", [("model", "linear"), ("lower_limit", 4.9),
+                                             ("upper_limit", 5.1)], rows)
+    wb = openpyxl.load_workbook(path)
+    old = wb.create_sheet("Settings (old)", 0)
+    for row in (["Key", "Value"], ["model", "linear"], ["lower_limit", 4.5], ["upper_limit", 5.5]):
+        old.append(row)
+    copy = wb.create_sheet("Contributors (2)", 0)
+    for row in [rows[0], ["A", 10, -0.05, 0.05, 1], ["B", 5, -0.01, 0.01, -1]]:
+        copy.append(row)
+    wb.save(path)
+    document = _run_json(capsys, path)
+    assert (document["limits"]["lower"], document["limits"]["upper"]) == (4.9, 5.1)
+    bands = {c["id"]: (c["lower"], c["upper"]) for c in document["contributors"]}
+    assert bands["A"] == (-0.02, 0.02)
+
+    del wb["Settings"]
+    wb.create_sheet("Settings (new)").append(["Key", "Value"])
+    wb.save(path)
+    assert main(["check", str(path)]) == 2
+    assert (f"{path}: 2 sheets read as 'Settings' ('Settings (old)', 'Settings (new)'); name "
+            "the one to read 'Settings' and rename or delete the others") in capsys.readouterr().err

@@ -187,12 +187,20 @@ class Book:
         return self._cache[title]
 
     def find(self, name: str, normalise: Callable[[str], str]) -> str | None:
-        """The title matching ``name`` after ``normalise`` (case, spaces, underscores), or None."""
+        """The title matching ``name`` after ``normalise`` (case, spaces, underscores, a
+        trailing bracket), or None. Of several (Excel names a copied sheet 'Settings (2)'),
+        the one spelled as ``name`` is it, whatever the tabs' order; without that one the
+        read stops (WorkbookError): which copy holds the numbers is the user's to say."""
         wanted = normalise(name)
-        for title in self.titles:
-            if normalise(title) == wanted:
-                return title
-        return None
+        found = [title for title in self.titles if normalise(title) == wanted]
+        if len(found) <= 1:
+            return found[0] if found else None
+        exact = [title for title in found if title.strip().lower() == name.lower()]
+        if len(exact) == 1:
+            return exact[0]
+        shown = ", ".join(repr(title) for title in found)
+        raise WorkbookError(f"{self.path}: {len(found)} sheets read as '{name}' ({shown}); "
+                            f"name the one to read '{name}' and rename or delete the others")
 
 
 def unreadable(path, part: str, what: str, fix: str) -> WorkbookError:
