@@ -488,3 +488,22 @@ def test_a_copied_sheet_does_not_stand_in_for_the_one_it_copies(tmp_path, capsys
     assert main(["check", str(path)]) == 2
     assert (f"{path}: 2 sheets read as 'Settings' ('Settings (old)', 'Settings (new)'); name "
             "the one to read 'Settings' and rename or delete the others") in capsys.readouterr().err
+
+
+def test_min_max_limits_that_look_like_deviations_are_a_warning(tmp_path, capsys):
+    """Min / Max are absolute sizes (the template's Min limit / Max limit): -0.005 .. 0.005
+    around a 10 mm Nominal is a part of about 0 mm, band -10.005 .. -9.995 mm by hand. A
+    person may have meant deviations, so the run says what it read, at the header, naming
+    the rows."""
+    path = _save(tmp_path / "minmax.xlsx", WINDOW,
+                 [["ID", "Nominal", "Min", "Max", "Sensitivity"],
+                  ["A", 10, -0.005, 0.005, 1], ["B", 5, 4.99, 5.01, -1],
+                  ["C", 5, -0.01, 0.01, -1]])
+    document = _run_json(capsys, path)
+    bands = {c["id"]: (c["lower"], c["upper"]) for c in document["contributors"]}
+    assert bands["A"] == pytest.approx((-10.005, -9.995), abs=1e-12)
+    assert bands["B"] == pytest.approx((-0.01, 0.01), abs=1e-12)  # real limits: no warning
+    assert ("Contributors!C1: 2 rows (C2:D2, C4:D4) give Min / Max limits near 0, less than "
+            "half their Nominal: read as absolute sizes, as the columns say (the band is Min - "
+            "Nominal .. Max - Nominal, a part of about 0 size); if they are deviations, put "
+            "them under Lower / Upper") in document["warnings"]

@@ -29,6 +29,8 @@ class BandReader:
         self.header_units, self.magnitudes, self.ctx = header_units, magnitudes, ctx
         #: field -> refs of the cells formatted as percentages (warned once per column)
         self.percent_cells: dict[str, list[str]] = {}
+        #: the Min/Max cells of rows whose limits sit near 0, far from a nominal (deviations?)
+        self.limits_near_zero: list[str] = []
         #: row -> (its GD&T spec, the feature's size limits, the cell) for the row's law
         self.frames: dict[int, tuple[gdt.GdtSpec, tuple | None, str]] = {}
 
@@ -467,6 +469,8 @@ class BandReader:
         if low is None or high is None:
             return None
         base = nominal if nominal is not None else 0.0
+        if base and max(abs(low), abs(high)) < 0.5 * abs(base):  # _looks_like_limits reversed
+            self.limits_near_zero.append(f"{low_cell.coordinate}:{high_cell.coordinate}")
         return low - base, high - base, "Min/Max limits", f"{low_cell.ref}:{high_cell.coordinate}"
 
     def from_general_tolerance(self, r: int, name: str, nominal):

@@ -409,6 +409,15 @@ def read_contributors(table: Table, model: str, sheet_unit: str, output_unit: st
         shown = ", ".join(reader.uniform[:8]) + (" ..." if len(reader.uniform) > 8 else "")
         ctx.note(where, f"{len(reader.uniform)} row{'s' if len(reader.uniform) > 1 else ''} "
                  f"without a Distribution ({shown}) read as uniform, the default")
+    if reader.limits_near_zero:
+        refs = reader.limits_near_zero
+        shown = ", ".join(refs[:8]) + (" ..." if len(refs) > 8 else "")
+        header = table.columns["min_limit"].header.ref
+        ctx.warnings.append(f"{header}: {len(refs)} row{'s' if len(refs) > 1 else ''} ({shown}) "
+                            "give Min / Max limits near 0, less than half their Nominal: read "
+                            "as absolute sizes, as the columns say (the band is Min - Nominal "
+                            ".. Max - Nominal, a part of about 0 size); if they are deviations, "
+                            "put them under Lower / Upper")
     for row_unit, refs in reader.nominal_in_sheet_unit.items():
         shown = ", ".join(ref.split("!")[-1] for ref in refs[:8]) + (" ..." if len(refs) > 8 else "")
         header = table.columns["nominal"].header.ref
