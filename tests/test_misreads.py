@@ -507,3 +507,19 @@ def test_min_max_limits_that_look_like_deviations_are_a_warning(tmp_path, capsys
             "half their Nominal: read as absolute sizes, as the columns say (the band is Min - "
             "Nominal .. Max - Nominal, a part of about 0 size); if they are deviations, put "
             "them under Lower / Upper") in document["warnings"]
+
+
+@pytest.mark.parametrize("written", ["normal (±4σ)", "Normal (2σ)", "normal [Cp 1.33]"])
+def test_a_spread_in_the_distribution_s_brackets_is_refused(tmp_path, capsys, written):
+    """A bracket is a note left out of a choice, so 'normal (±4σ)' was read as normal with the
+    band at ±3 sigma (sigma 0.010 of a ±0.03 band, not 0.0075), silently. A bracket holding a
+    number is refused at its cell, with where the spread goes."""
+    path = _save(tmp_path / "law.xlsx", WINDOW,
+                 [["ID", "Nominal", "Lower", "Upper", "Sensitivity", "Distribution"],
+                  ["A", 10, -0.03, 0.03, 1, written], ["B", 5, -0.01, 0.01, -1, "normal (usual)"]])
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    bracket = written[written.index("(" if "(" in written else "["):]
+    assert f"Contributors!F2: '{written}': the bracket '{bracket}' gives a spread" in err
+    assert "a band of ±k sigma is Cp = k/3; blank: ±3 sigma" in err
+    assert "F3" not in err  # a bracket without a number is a note, read as before
