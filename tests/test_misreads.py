@@ -523,3 +523,22 @@ def test_a_spread_in_the_distribution_s_brackets_is_refused(tmp_path, capsys, wr
     assert f"Contributors!F2: '{written}': the bracket '{bracket}' gives a spread" in err
     assert "a band of ±k sigma is Cp = k/3; blank: ±3 sigma" in err
     assert "F3" not in err  # a bracket without a number is a note, read as before
+
+
+def test_a_hidden_contributors_sheet_is_read_with_a_warning(tmp_path, capsys):
+    """A hidden sheet named Contributors is the table read, while the visible 'Stack' that a
+    person sees holds other bands (A +-0.05 against the hidden +-0.02): the run says so."""
+    rows = [["ID", "Nominal", "Lower", "Upper", "Sensitivity"], ["A", 10, -0.02, 0.02, 1],
+            ["B", 5, -0.01, 0.01, -1]]
+    path = _save(tmp_path / "hidden.xlsx", WINDOW, rows)
+    wb = openpyxl.load_workbook(path)
+    wb["Contributors"].sheet_state = "hidden"
+    stack = wb.create_sheet("Stack", 0)
+    for row in [rows[0], ["A", 10, -0.05, 0.05, 1], ["B", 5, -0.01, 0.01, -1]]:
+        stack.append(row)
+    wb.save(path)
+    document = _run_json(capsys, path)
+    assert {c["id"]: c["upper"] for c in document["contributors"]}["A"] == 0.02
+    assert ("Contributors: the sheet is hidden, and its table is the one read (a person opening "
+            "the workbook does not see it); the visible 'Stack' also holds a contributors table, "
+            "not read; unhide 'Contributors' to check it, or delete it") in document["warnings"]

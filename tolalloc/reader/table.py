@@ -45,6 +45,16 @@ def _table_sheet(book: Book, ctx: ReadContext, mapping,
     title = book.find(CONTRIBUTORS_SHEET, normalise)
     if title is not None:
         sheet = book.sheet(title)
+        if sheet.hidden:
+            others = [t for t in book.titles if t != title and not book.sheet(t).hidden
+                      and normalise(t) not in _RESULT_SHEETS and find_table(
+                          book.sheet(t), mapping, outputs) is not None]
+            ctx.warnings.append(
+                f"{title}: the sheet is hidden, and its table is the one read (a person opening "
+                "the workbook does not see it)" + (
+                    f"; the visible {', '.join(repr(t) for t in others)} also "
+                    f"{'holds' if len(others) == 1 else 'hold'} a contributors table, not read"
+                    if others else "") + f"; unhide '{title}' to check it, or delete it")
         return sheet, find_table(sheet, mapping, outputs)
     candidates = []
     for title in book.titles:
