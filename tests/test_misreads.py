@@ -542,3 +542,19 @@ def test_a_hidden_contributors_sheet_is_read_with_a_warning(tmp_path, capsys):
     assert ("Contributors: the sheet is hidden, and its table is the one read (a person opening "
             "the workbook does not see it); the visible 'Stack' also holds a contributors table, "
             "not read; unhide 'Contributors' to check it, or delete it") in document["warnings"]
+
+
+@pytest.mark.parametrize("written", ["+0.05", "-0.02", -0.02])
+def test_a_signed_bare_tolerance_is_refused(tmp_path, capsys, written):
+    """A bare number in a Tolerance column is read as ± (and said in the notes), but a sign
+    says one side: '+0.05' was read as ±0.05 where a person reads +0.05/0. It is refused at
+    its cell with both spellings to choose from."""
+    path = _save(tmp_path / "signed.xlsx", WINDOW,
+                 [["ID", "Nominal", "Tolerance", "Sensitivity"], ["A", 10, written, 1],
+                  ["B", 5, "±0.01", -1]])
+    assert main(["check", str(path)]) == 2
+    shown = str(written).lstrip("+-")
+    sign = "-" if str(written).startswith("-") else "+"
+    assert (f"Contributors!C2: {written!r} is not a tolerance: its sign says it is one side of "
+            f"a band, above or below the nominal, and a bare number is read as ±; write "
+            f"{sign}{shown}/0 for one side or ±{shown} for both") in capsys.readouterr().err

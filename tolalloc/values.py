@@ -283,6 +283,11 @@ def parse_tolerance(text: str, convention: Convention | None = None) -> Toleranc
                          "10 +/-0.1") from None
     tol = abs(bare.value)
     shown = f"{tol:g}{'%' if bare.unit == '%' else ''}"
+    if cleaned[:1] in "+-" and tol != 0:
+        sign = cleaned[0]
+        raise NotANumber(f"not a tolerance: its sign says it is one side of a band, above or "
+                         f"below the nominal, and a bare number is read as ±; write "
+                         f"{sign}{shown}/0 for one side or ±{shown} for both")
     return _relative(Tolerance(
         -tol, tol, None, bare.unit,
         f"{text.strip()!r} read as ±{shown} (a bare number in a tolerance column is taken as a "
