@@ -221,6 +221,7 @@ def test_a_sample_run_document_fits_and_is_unchanged(capsys, sample):
     before, now = _before_and_now(_stored(f"run-{sample}.json"), doc)
     if now["model"] == "formula":
         _simulated_statistics(before, now)
+        _formula_allocation(before, now)
     assert _differences(now, before) == []
 
 
@@ -239,6 +240,25 @@ def _simulated_statistics(before: dict, now: dict) -> None:
         now[key] = before[key]
     for key in ("verdict", "allocated_verdict"):
         now[key]["statistical_range"] = before[key]["statistical_range"]
+
+
+def _formula_allocation(before: dict, now: dict) -> None:
+    """A formula's allocation says of a row kept for a zero slope that it has one (not that
+    its band leaves the output unchanged), and its achieved numbers are the formula's own on
+    the allocated bands: the true worst case the allocated verdict judges. Checked, then the
+    stored ones put back to compare the rest."""
+    from tolalloc.formula_model import ZERO_SLOPE
+
+    allocation, stored = now.get("allocation"), before.get("allocation")
+    if not allocation:
+        return
+    for row, was in zip(allocation["rows"], stored["rows"]):
+        if row["at_limit"] == "zero-sensitivity":
+            assert row["reason"] == ZERO_SLOPE
+            row["reason"] = was["reason"]
+    achieved, worst = allocation["achieved"], now["allocated_verdict"]["worst_case"]
+    assert (achieved["worst_case_min"], achieved["worst_case_max"]) == (worst["min"], worst["max"])
+    allocation["achieved"] = stored["achieved"]
 
 
 @pytest.mark.parametrize("name, argv", [

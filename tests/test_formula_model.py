@@ -122,6 +122,9 @@ def test_a_row_kept_for_a_zero_slope_is_not_said_to_leave_the_output_unchanged(t
     low = result.allocated_evaluation.worst_case["total"][0]
     assert low == pytest.approx(gap - math.sqrt(2) * 2 * 0.005, abs=1e-9)
     assert gap - low > 0.014  # the kept bands move the output's worst case by 0.0141 mm
+    achieved = result.allocation.achieved  # the report's allocated column: the formula's
+    assert achieved["worst_case_min"] == pytest.approx(low, abs=1e-12)
+    assert achieved["lower_margin"] == pytest.approx(low - 0.0, abs=1e-12)
 
 
 def test_formula_errors_are_located(tmp_path):

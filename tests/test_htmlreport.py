@@ -1003,3 +1003,17 @@ def test_cli_report_run_and_batch(runs, tmp_path, capsys):
     assert main(["batch", *map(str, files), "-o", str(tmp_path / "s.xlsx"), "--samples", "2000",
                  "--report", str(out)]) == 0
     assert out.read_text(encoding="utf-8").count('<section class="file"') == 3
+
+
+def test_the_stack_numbers_mark_each_derived_value_in_its_own_cell(runs):
+    """The caption says 'Values marked ∗ the report derives from the allocated bands' mean and
+    sigma'; the mark sits in the value's cell (the How column that held it is hidden in print
+    and on narrow screens): the allocated Cp and Cpk, and no value the document gives."""
+    html = render_html(runs["rv"]["document"], now=NOW, raster=True)
+    table = html[html.index('<table class="headline">'):]
+    table = table[:table.index("</table>")]
+    assert "Values marked &lowast; the report derives from the" in html
+    marked = re.findall(r"<tr><td>([^<]+)</td>(.*?)</tr>", table, re.DOTALL)
+    rows = {label: cells.count("&lowast;") for label, cells in marked}
+    assert rows["Cp"] == rows["Cpk"] == 1 and sum(rows.values()) == 2, rows
+    assert re.search(r'<td class="n derived">[^&]*?1\.\d+</span>&#8239;&lowast;</td>', table)

@@ -22,7 +22,9 @@ indices: Cp = (U - L) / (X99.865 - X0.135), Cpk = min((U - X50) / (X99.865 - X50
 itself (the true worst case for the worst-case criterion, the second-order mean -+ z sigma for
 the statistical one). Where the check fails it narrows the window the linear allocation aims
 at by what the formula overshot, re-linearises at the new bands' centres and allocates again,
-up to :data:`ITERATIONS` times; if the check still fails it says by how much and why.
+up to :data:`ITERATIONS` times; if the check still fails it says by how much and why. The
+allocation's ``achieved`` numbers are then the formula's own on the allocated bands (true
+worst case, second-order mean, sigma, the criterion range's margins), not the linear step's.
 :func:`allocate_outputs` does the same for several formula outputs and their one joint
 allocation (tolalloc.allocation.allocate_outputs of their linearisations): each output's window
 narrowed by its own formula's overshoot, every formula re-linearised at the bands' centres.
@@ -187,7 +189,8 @@ def _allocate(stack: Stack, formula, lower: float, upper: float, *, method: str,
                     "formula's curvature)" if iteration > 1 else "")
             return dataclasses.replace(result, message=result.message + note), None
         bands = allocated_stack(linearised, result)
-        low, high = _criterion_range(evaluate(bands, formula, lower, upper)[0], criterion, z)
+        evaluated = evaluate(bands, formula, lower, upper)[0]
+        low, high = _criterion_range(evaluated, criterion, z)
         history.append((low, high))
         if _meets(low, high, lower, upper):
             aim = (f" To leave room for the formula's curvature the linear allocation aimed at "
@@ -198,7 +201,12 @@ def _allocate(stack: Stack, formula, lower: float, upper: float, *, method: str,
                        f"allocated bands, evaluated on the formula, is [{low:.6g}, {high:.6g}] "
                        f"{unit}.{aim} Linear step: {result.message}")
             allocated = dataclasses.replace(bands, function=formula.evaluate_columns)
-            return dataclasses.replace(result, message=message), allocated
+            achieved = dict(result.achieved, worst_case_min=evaluated.worst_case["total"][0],
+                            worst_case_max=evaluated.worst_case["total"][1],
+                            mean=evaluated.rss_mean, sigma=evaluated.rss_sigma,
+                            predicted_yield=evaluated.statistical["predicted_yield"],
+                            lower_margin=low - lower, upper_margin=upper - high)
+            return dataclasses.replace(result, message=message, achieved=achieved), allocated
         target = _narrowed(target, (low, high), lower, upper)
         if not target[0] < target[1]:
             break
