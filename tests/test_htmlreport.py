@@ -1017,3 +1017,17 @@ def test_the_stack_numbers_mark_each_derived_value_in_its_own_cell(runs):
     rows = {label: cells.count("&lowast;") for label, cells in marked}
     assert rows["Cp"] == rows["Cpk"] == 1 and sum(rows.values()) == 2, rows
     assert re.search(r'<td class="n derived">[^&]*?1\.\d+</span>&#8239;&lowast;</td>', table)
+
+
+def test_a_verdict_without_a_simulated_failure_gives_its_interval_not_100_percent(runs):
+    """The motor sample passes by its Monte Carlo (its worst case leaves the window) with no
+    failure in 20,000 samples: the verdict shows the Clopper-Pearson lower end, 0.025^(1 /
+    20000) = 99.9816 % (its closed form at n successes of n), not 'yield 100 %'."""
+    document = runs["linear"]["document"]
+    assert document["verdict"]["basis"] == "monte-carlo" and document["verdict"]["yield"] == 1
+    low = 0.025 ** (1 / 20000)
+    assert document["verdict"]["yield_ci95"][0] == pytest.approx(low, rel=1e-9)
+    html = render_html(document, now=NOW)
+    text = re.sub(r"<[^>]+>", "", html)
+    assert "yield 100 %" not in text
+    assert f"yield ≥ {100 * low:.4f} % (no failure)" in text.replace("&ge;", "≥")

@@ -88,6 +88,11 @@ def verdict_view(document: dict, keyed: _Keyed, key: str = "verdict") -> dict:
             "notes": list(verdict.get("notes") or []), "basis": verdict.get("basis"),
             "bands": verdict.get("bands"), "target": keyed(f"{key}.yield_target", "share"),
             "yield": keyed(f"{key}.yield", "share"),
+            # a Monte Carlo without a failure shows its interval's lower end, not 100 % (a
+            # worst case inside the window proves 100 %)
+            "no_failure": (verdict.get("yield") == 1 and verdict.get("basis") != "worst-case"
+                           and (verdict.get("yield_ci95") or [1])[0] < 1),
+            "yield_low": keyed(f"{key}.yield_ci95.0", "share"),
             "worst_case": (keyed(f"{key}.worst_case.min"), keyed(f"{key}.worst_case.max")),
             "allocated": None}
     view["figures"] = _design_figures(document, keyed, key)
