@@ -1031,3 +1031,23 @@ def test_a_verdict_without_a_simulated_failure_gives_its_interval_not_100_percen
     text = re.sub(r"<[^>]+>", "", html)
     assert "yield 100 %" not in text
     assert f"yield ≥ {100 * low:.4f} % (no failure)" in text.replace("&ge;", "≥")
+
+
+def test_the_what_if_gain_is_in_points_to_the_yields_decimals(runs):
+    """The gain of halving a band is its yield less the yield at 1x, in percentage points (the
+    column's header): the RV sample's, from the document's two yields, to 4 decimals and
+    without a % sign (it read '+0.2 %', and '0.0 %' for a gain of 0.01 points)."""
+    from tolalloc.htmlreport.formatting import points
+
+    document = runs["rv"]["document"]
+    what_if = document["what_if"]
+    base = next(p["yield"] for p in what_if["scale"] if p["factor"] == 1.0)
+    html = render_html(document, now=NOW)
+    table = html[html.index("<th>Band halved</th>"):]
+    table = table[:table.index("</table>")]
+    for row in what_if["halved"]:
+        gain = 100 * (row["yield"] - base)
+        shown = points(row["yield"] - base)
+        assert float(shown) == pytest.approx(gain, abs=5e-5) and "%" not in shown
+        assert shown.replace("-", "\u2212") in table or shown in table
+    assert points(0.0001) == "+0.0100" and points(0.0) == "0.0000" and points(-2e-7) == "0.0000"

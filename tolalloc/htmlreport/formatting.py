@@ -66,6 +66,16 @@ def change(value) -> str:
     return "0.0 %" if rounded == 0 else f"{rounded:+.1f} %"
 
 
+def points(value) -> str:
+    """A difference of two yields in percentage points, to the yields' own 4 decimals and
+    without a % sign (``+0.0100``: 99.9900 % less 99.9800 %); ``0.0000`` for none."""
+    if not _finite(value):
+        return DASH
+    rounded = round(100 * value, formatting.PERCENT_DECIMALS) + 0.0
+    return f"{rounded:.{formatting.PERCENT_DECIMALS}f}" if rounded == 0 else \
+        f"{rounded:+.{formatting.PERCENT_DECIMALS}f}"
+
+
 def ppm(value) -> str:
     """Parts per million, ``0``, with decimals added until a non-zero value is not shown as 0."""
     if not _finite(value):
@@ -134,7 +144,8 @@ def shown(text, limit: int = TEXT_CHARACTERS) -> str:
     return text if len(text) <= limit else text[:limit - 1] + "\u2026"
 
 
-FORMATS = {"fixed": fixed, "share": share, "percent1": percent1, "change": change, "ppm": ppm,
+FORMATS = {"fixed": fixed, "share": share, "percent1": percent1, "change": change,
+           "points": points, "ppm": ppm,
            "ppm3": ppm3,
            "count": count, "plain": plain, "integer": integer,
            "fixed3": lambda v: fixed(v, 3), "fixed5": lambda v: fixed(v, 5),

@@ -478,7 +478,7 @@ def what_if_view(document: dict, keyed: _Keyed) -> dict | None:
         path = f"what_if.halved.{k}"
         gain = p.get("yield") - base if None not in (p.get("yield"), base) else None
         halved.append({"id": p.get("id"), "yield": keyed(f"{path}.yield", "share"),
-                       "gain": keyed.derived(gain, "change"),
+                       "gain": keyed.derived(gain, "points"),
                        "ppm": _ppm_sum(keyed, f"{path}.below_lower", f"{path}.above_upper")})
     method = WHAT_IF_METHODS.get(what_if.get("method"), plain(what_if.get("method")))
     if isinstance(what_if.get("samples"), int):
