@@ -656,7 +656,7 @@ def test_cli_summary_file_as_before(tmp_path, capsys):
     assert sorted(table["File"]) == sorted(p.name for p in SUPPLIERS)
     (tmp_path / "mine.xlsx").write_bytes(SUPPLIERS[0].read_bytes())
     assert cli.main(["batch", *map(str, SUPPLIERS), "-o", str(tmp_path / "mine.xlsx")]) == 2
-    assert "not written by tolalloc" in capsys.readouterr().err
+    assert "is not an output tolalloc wrote" in capsys.readouterr().err
 
 
 def test_human_summary_lists_problems_cpk_rows_and_skipped(whole, builds):

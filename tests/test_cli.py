@@ -264,7 +264,7 @@ def test_run_refuses_to_overwrite_a_foreign_file(capsys, sample, tmp_path):
     shutil.copy(SAMPLE, foreign)
     before = foreign.read_bytes()
     assert main(["run", str(sample), "-o", str(foreign), "--samples", "1000"]) == 2
-    assert "already exists and was not written by tolalloc" in capsys.readouterr().err
+    assert "already exists and is not an output tolalloc wrote" in capsys.readouterr().err
     assert foreign.read_bytes() == before
     assert main(["run", str(sample), "-o", str(foreign), "--samples", "1000", "--force"]) == 0
 

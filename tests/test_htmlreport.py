@@ -654,7 +654,7 @@ def test_write_report_writes_html_and_pdf_paths(runs, tmp_path):
     # ours is replaced; someone else's file only with overwrite (--force); never the source
     write_report(runs["linear"]["json"], tmp_path / "r.html", now=NOW)
     (tmp_path / "notes.html").write_text("<p>my notes</p>", encoding="utf-8")
-    with pytest.raises(OutputError, match="not written by tolalloc"):
+    with pytest.raises(OutputError, match="is not an output tolalloc wrote"):
         write_report(runs["linear"]["json"], tmp_path / "notes.html")
     assert (tmp_path / "notes.html").read_text(encoding="utf-8") == "<p>my notes</p>"
     write_report(runs["linear"]["json"], tmp_path / "notes.html", overwrite=True)
@@ -662,7 +662,7 @@ def test_write_report_writes_html_and_pdf_paths(runs, tmp_path):
         write_report(runs["linear"]["json"], runs["linear"]["json"], overwrite=True)
     write_report(runs["linear"]["json"], None, files.pdf, now=NOW)      # our PDF: replaced
     (tmp_path / "other.pdf").write_bytes(b"%PDF-1.4\n% someone else's\n")
-    with pytest.raises(OutputError, match="not written by tolalloc"):
+    with pytest.raises(OutputError, match="is not an output tolalloc wrote"):
         write_report(runs["linear"]["json"], None, tmp_path / "other.pdf")
     with pytest.raises(OutputError, match="Paper"):
         write_report(runs["linear"]["json"], tmp_path / "r.html", paper="A5")

@@ -473,7 +473,7 @@ def test_input_is_never_modified_and_foreign_files_are_kept(allocated, tmp_path)
     foreign = tmp_path / "foreign.xlsx"
     openpyxl.Workbook().save(foreign)
     kept = digest(foreign)
-    with pytest.raises(OutputError, match="not written by tolalloc"):
+    with pytest.raises(OutputError, match="is not an output tolalloc wrote"):
         writer.write_results(result, foreign)
     assert digest(foreign) == kept
     written = writer.write_results(result, foreign, overwrite=True)

@@ -104,12 +104,12 @@ def test_check_output_path_refuses_the_input(tmp_path):
 def test_check_output_path_protects_foreign_files(tmp_path):
     source = plain_book(tmp_path / "in.xlsx")
     foreign = plain_book(tmp_path / "theirs.xlsx")
-    with pytest.raises(OutputError, match="not written by tolalloc; pass --force .* or -o"):
+    with pytest.raises(OutputError, match="is not an output tolalloc wrote .*; pass --force .* or -o"):
         xlsxio.check_output_path(foreign, input_path=source)
     assert xlsxio.check_output_path(foreign, input_path=source, overwrite=True) == foreign
     text = tmp_path / "notes.xlsx"
     text.write_text("not a workbook")
-    with pytest.raises(OutputError, match="not written by tolalloc"):
+    with pytest.raises(OutputError, match="is not an output tolalloc wrote"):
         xlsxio.check_output_path(text, input_path=source)
     # a file tolalloc wrote may be replaced without --force
     ours = tmp_path / "ours.xlsx"

@@ -78,12 +78,19 @@ def check_target(path: str | os.PathLike, *, overwrite: bool = False,
         if not os.access(folder, os.W_OK | os.X_OK):
             raise OutputError(f"The folder '{folder}' is not writable; {other}.")
         if info is not None and not overwrite and ours is not None and not ours(path):
-            raise OutputError(f"'{path}' already exists and was not written by tolalloc; pass "
-                              f"--force to replace it, or {other}.")
+            raise not_an_output(path, other)
     except OSError as error:
         raise OutputError(f"{name} '{path}' cannot be used ({error.strerror or error}); "
                           f"{other}.") from None
     return path
+
+
+def not_an_output(path, other: str) -> OutputError:
+    """The refusal to replace an existing file that is not one of tolalloc's outputs (an
+    input, a template made by ``tolalloc new``, anyone's file): ``other`` says the way out."""
+    return OutputError(f"'{path}' already exists and is not an output tolalloc wrote (a results "
+                       f"workbook or report; a template or an input is kept); pass --force to "
+                       f"replace it, or {other}.")
 
 
 def is_tolalloc_output(path: str | os.PathLike) -> bool:

@@ -68,7 +68,7 @@ from openpyxl.xml.functions import tostring
 from tolalloc import __version__
 from tolalloc.errors import OutputError, WorkbookError
 from tolalloc.files import (MARKER_PROPERTY, check_target, content_part, is_tolalloc_output,
-                            write_atomic)
+                            not_an_output, write_atomic)
 from tolalloc.iotools import load_book
 from tolalloc.iotools.cells import printable
 from tolalloc.iotools.xlsx import (ERROR_CODES, ExcelError, Unreadable, relationship_targets,
@@ -186,8 +186,7 @@ def _check_output_path(path: str | os.PathLike, *, input_path: str | os.PathLike
         raise OutputError(f"'{path}' is open in a spreadsheet application (lock file '{locks[0].name}'); "
                           f"close it there and run again, or delete the lock file if it is stale.")
     if path.exists() and not (overwrite or in_place) and not is_tolalloc_output(path):
-        raise OutputError(f"'{path}' already exists and was not written by tolalloc; pass --force "
-                          "to replace it, or -o to choose another file.")
+        raise not_an_output(path, "-o to choose another file")
     return path
 
 
