@@ -558,3 +558,18 @@ def test_a_signed_bare_tolerance_is_refused(tmp_path, capsys, written):
     assert (f"Contributors!C2: {written!r} is not a tolerance: its sign says it is one side of "
             f"a band, above or below the nominal, and a bare number is read as ±; write "
             f"{sign}{shown}/0 for one side or ±{shown} for both") in capsys.readouterr().err
+
+
+def test_a_tol_minus_column_of_mixed_signs_names_its_unsigned_cells(tmp_path, capsys):
+    """A 'Tol -' column with and without minus signs is read as signed, so an unsigned 0.01
+    lies above the nominal (A: +0.01 .. +0.02 by the reading); the warning names the cell to
+    check, D2, not only the header."""
+    path = _save(tmp_path / "mixed.xlsx", WINDOW,
+                 [["ID", "Nominal", "Tol +", "Tol -", "Sensitivity"], ["A", 10, 0.02, 0.01, 1],
+                  ["B", 5, 0.01, -0.01, -1]])
+    document = _run_json(capsys, path)
+    bands = {c["id"]: (c["lower"], c["upper"]) for c in document["contributors"]}
+    assert bands["A"] == (0.01, 0.02)
+    assert ("Contributors!D1: 'Tol -' mixes values with and without a minus sign; they are read "
+            "as signed deviations (a positive value sits above nominal): check the rows without "
+            "a sign (D2)") in document["warnings"]

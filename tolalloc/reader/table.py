@@ -339,15 +339,18 @@ def _minus_convention(table: Table, ctx: ReadContext) -> bool:
         except NotANumber:
             continue
         if value != 0:
-            signs.append(value < 0)
+            signs.append((value < 0, cell.ref.split("!")[-1]))
+    unsigned = [ref for negative, ref in signs if not negative]
+    signs = [negative for negative, _ in signs]
     if signs and not any(signs):
         ctx.note(column.header.ref, f"'{column.label}' has no minus signs: read as amounts below "
                  "nominal (0.02 is a deviation of -0.02); write the minus sign to say otherwise")
         return True
     if any(signs) and not all(signs):
+        shown = ", ".join(unsigned[:8]) + (" ..." if len(unsigned) > 8 else "")
         ctx.warnings.append(f"{column.header.ref}: '{column.label}' mixes values with and without "
                             "a minus sign; they are read as signed deviations (a positive value "
-                            "sits above nominal): check the rows without a sign")
+                            f"sits above nominal): check the rows without a sign ({shown})")
     return False
 
 
