@@ -452,7 +452,8 @@ def summary(result: RunResult) -> str:
     if result.measured is not None:
         lines += _measured_lines(result)
     top = sorted(e.rows, key=lambda r: r.variance_share, reverse=True)[:3]
-    lines.append("  top contributors: " + ", ".join(
+    # the stack's own (first-order) shares; the verdict's 'next:' names the simulated ones
+    lines.append("  top contributors (variance share, first-order): " + ", ".join(
         f"{r.id} {contribution(r.variance_share)}" for r in top))
     if result.shift_sides is not None:
         sides = result.shift_sides
