@@ -1051,3 +1051,17 @@ def test_the_what_if_gain_is_in_points_to_the_yields_decimals(runs):
         assert float(shown) == pytest.approx(gain, abs=5e-5) and "%" not in shown
         assert shown.replace("-", "\u2212") in table or shown in table
     assert points(0.0001) == "+0.0100" and points(0.0) == "0.0000" and points(-2e-7) == "0.0000"
+
+
+def test_the_what_if_says_its_1x_row_is_a_second_estimate_of_the_verdict(runs):
+    """The what-if's points are Monte Carlos of their own (10,000 samples), so its 1x yield
+    (the RV sample's) differs from the verdict's 20,000-sample one: the note says so with both
+    sample counts."""
+    document = runs["rv"]["document"]
+    one = next(p for p in document["what_if"]["scale"] if p["factor"] == 1.0)
+    assert one["yield"] != document["submitted_monte_carlo"]["yield"]
+    text = re.sub(r"<[^>]+>", "", render_html(document, now=NOW))
+    assert (f"{document['what_if']['samples']:,} samples per point" in text
+            and "The 1× row estimates the bands as submitted again with these samples: it "
+            "differs from the verdict's yield, from 20,000 samples, by their Monte Carlo "
+            "errors" in text.replace("&times;", "×"))

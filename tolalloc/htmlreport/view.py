@@ -483,8 +483,15 @@ def what_if_view(document: dict, keyed: _Keyed) -> dict | None:
     method = WHAT_IF_METHODS.get(what_if.get("method"), plain(what_if.get("method")))
     if isinstance(what_if.get("samples"), int):
         method += f", {what_if['samples']:,} samples per point"
+    # the verdict's own Monte Carlo of the same bands, which the 1x row estimates again
+    judged = next((document[name] for name in ("submitted_monte_carlo", "monte_carlo")
+                   if isinstance(document.get(name), dict)
+                   and (document[name].get("bands") or WORKBOOK) == WORKBOOK), None)
+    again = (what_if.get("method") == "monte-carlo" and judged is not None
+             and judged.get("samples") != what_if.get("samples"))
     return {"scale": columns, "halved": halved, "note": what_if.get("note") or "",
-            "method_text": method}
+            "method_text": method,
+            "verdict_samples": number(judged.get("samples") if again else None, "count")}
 
 
 def _close(a, b) -> bool:
