@@ -1062,6 +1062,5 @@ def test_the_what_if_says_its_1x_row_is_a_second_estimate_of_the_verdict(runs):
     assert one["yield"] != document["submitted_monte_carlo"]["yield"]
     text = re.sub(r"<[^>]+>", "", render_html(document, now=NOW))
     assert (f"{document['what_if']['samples']:,} samples per point" in text
-            and "The 1× row estimates the bands as submitted again with these samples: it "
-            "differs from the verdict's yield, from 20,000 samples, by their Monte Carlo "
-            "errors" in text.replace("&times;", "×"))
+            and "The 1× row estimates the verdict's yield (20,000 samples) again."
+            in text.replace("&times;", "×"))
