@@ -136,12 +136,18 @@ def normalise(name: object) -> str:
     after the last line break, with the spaces before it: what ``re.sub(r"\s*[\[(].*?[\])]
     \s*$", "", text)`` does, in time linear in the text (that pattern took 50 s on one
     32,767-character cell of brackets)."""
-    text = str(name).strip().lower()
+    return _SEPARATORS.sub("_", split_bracket(str(name).lower())[0]).strip("_")
+
+
+def split_bracket(text: str) -> tuple[str, str | None]:
+    """(``text`` stripped without its trailing bracket, that bracket or None), as
+    :func:`normalise` cuts it: ``'normal (±4σ)'`` -> ``('normal', '(±4σ)')``."""
+    text = text.strip()
     if text.endswith(("]", ")")):
         opening = _OPENING.search(text, text.rfind("\n") + 1, len(text) - 1)
         if opening is not None:
-            text = text[:opening.start()].rstrip()
-    return _SEPARATORS.sub("_", text).strip("_")
+            return text[:opening.start()].rstrip(), text[opening.start():]
+    return text, None
 
 
 _OPENING = re.compile(r"[\[(]")

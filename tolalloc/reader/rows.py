@@ -4,13 +4,12 @@ own consistency checks."""
 from __future__ import annotations
 
 import math
-import re
 import unicodedata
 
 from .. import gdt, rv
 from ..iotools import Cell
 from ..layout import Table
-from ..schema import COLUMNS, RV_STAGES, parse_yes_no, rv_stage
+from ..schema import COLUMNS, RV_STAGES, parse_yes_no, rv_stage, split_bracket
 from ..stack import Contributor
 from ..units import LENGTH_UNITS, length_unit
 from .bands import PERCENT, BandReader
@@ -455,22 +454,18 @@ MAX_CAPABILITY = 100.0
 #: a Cp of 0.001 is a sigma 167 times the band; below it (1e-300) the sigma overflows
 MIN_CAPABILITY = 1e-3
 
-_TRAILING_BRACKET = re.compile(r"[\[(]([^\[\]()]*)[\])]\s*$")
-
-
 def _spread_in_brackets(cell, ctx: ReadContext) -> bool:
     """True (a problem noted) for a law with a number in its trailing bracket ('normal (±4σ)',
-    'Normal (Cp 1.33)'): a bracket is a note left out of a choice, and this one would take the
-    spread it gives with it (the band read as ±3 sigma, silently)."""
+    'Normal (Cp 1.33)'): a bracket is a note left out of a choice (schema.normalise), and
+    this one would take the spread it gives with it (the band read as ±3 sigma, silently)."""
     if not isinstance(cell.value, str):
         return False
-    match = _TRAILING_BRACKET.search(cell.value)
-    if match is None or not any(ch.isdigit() for ch in match.group(1)):
+    law, bracket = split_bracket(cell.value)
+    if bracket is None or not any(ch.isdigit() for ch in bracket):
         return False
-    law = cell.value[:match.start()].strip()
-    ctx.add(cell.ref, f"{cell.value.strip()!r}: the bracket '{match.group(0).strip()}' gives a "
-            f"spread, which the {law or 'law'} alone does not carry; write the law alone and "
-            "its spread in the Cp column (a band of ±k sigma is Cp = k/3; blank: ±3 sigma)")
+    ctx.add(cell.ref, f"{cell.value.strip()!r}: the bracket '{bracket}' gives a spread, which "
+            f"the {law or 'law'} alone does not carry; write the law alone and its spread in "
+            "the Cp column (a band of ±k sigma is Cp = k/3; blank: ±3 sigma)")
     return True
 
 MAX_COST = 1e12
