@@ -322,13 +322,18 @@ def _sensitivity_factor(table: Table, output_unit: str, model: str, ctx: ReadCon
     return 1.0 / LENGTH_UNITS[per]
 
 
+def _listed(items: list[str]) -> str:
+    """The first 8 of ``items`` (IDs, cells) as a warning or note lists them, '...' for more."""
+    return ", ".join(items[:8]) + (" ..." if len(items) > 8 else "")
+
+
 def _minus_convention(table: Table, ctx: ReadContext) -> bool:
     """Whether a 'Tol -' column holds amounts below nominal (no value has a minus sign):
     then 0.02 means -0.02. Said in the notes; a column with signs is read as signed."""
     column = table.columns.get("tol_minus")
     if column is None:
         return False
-    signs = []
+    signs, unsigned = [], []  # unsigned: the cells of the values above 0
     for row in table.rows:
         cell = table.sheet.cell(row, column.index)
         if cell.empty or not isinstance(cell.value, (int, float, str)) or isinstance(cell.value, bool):
@@ -339,15 +344,15 @@ def _minus_convention(table: Table, ctx: ReadContext) -> bool:
         except NotANumber:
             continue
         if value != 0:
-            signs.append((value < 0, cell.ref.split("!")[-1]))
-    unsigned = [ref for negative, ref in signs if not negative]
-    signs = [negative for negative, _ in signs]
+            signs.append(value < 0)
+        if value > 0:
+            unsigned.append(cell.coordinate)
     if signs and not any(signs):
         ctx.note(column.header.ref, f"'{column.label}' has no minus signs: read as amounts below "
                  "nominal (0.02 is a deviation of -0.02); write the minus sign to say otherwise")
         return True
     if any(signs) and not all(signs):
-        shown = ", ".join(unsigned[:8]) + (" ..." if len(unsigned) > 8 else "")
+        shown = _listed(unsigned)
         ctx.warnings.append(f"{column.header.ref}: '{column.label}' mixes values with and without "
                             "a minus sign; they are read as signed deviations (a positive value "
                             f"sits above nominal): check the rows without a sign ({shown})")
@@ -419,12 +424,12 @@ def read_contributors(table: Table, model: str, sheet_unit: str, output_unit: st
     if reader.uniform:
         where = (table.columns["distribution"].header.ref if "distribution" in table.columns
                  else table.sheet.title)
-        shown = ", ".join(reader.uniform[:8]) + (" ..." if len(reader.uniform) > 8 else "")
+        shown = _listed(reader.uniform)
         ctx.note(where, f"{len(reader.uniform)} row{'s' if len(reader.uniform) > 1 else ''} "
                  f"without a Distribution ({shown}) read as uniform, the default")
     if reader.limits_near_zero:
         refs = reader.limits_near_zero
-        shown = ", ".join(refs[:8]) + (" ..." if len(refs) > 8 else "")
+        shown = _listed(refs)
         header = table.columns["min_limit"].header.ref
         ctx.warnings.append(f"{header}: {len(refs)} row{'s' if len(refs) > 1 else ''} ({shown}) "
                             "give Min / Max limits near 0, less than half their Nominal: read "
@@ -432,7 +437,7 @@ def read_contributors(table: Table, model: str, sheet_unit: str, output_unit: st
                             ".. Max - Nominal, a part of about 0 size); if they are deviations, "
                             "put them under Lower / Upper")
     for row_unit, refs in reader.nominal_in_sheet_unit.items():
-        shown = ", ".join(ref.split("!")[-1] for ref in refs[:8]) + (" ..." if len(refs) > 8 else "")
+        shown = _listed([ref.split("!")[-1] for ref in refs])
         header = table.columns["nominal"].header.ref
         ctx.warnings.append(f"{header}: {len(refs)} row{'s' if len(refs) > 1 else ''} with Unit "
                             f"{row_unit} ({shown}): the Unit applies to the deviations; "
@@ -442,8 +447,7 @@ def read_contributors(table: Table, model: str, sheet_unit: str, output_unit: st
                             f"in {row_unit} too")
     for name, refs in sorted(reader.percent_cells.items(), key=lambda i: table.columns[i[0]].index):
         column = table.columns[name]
-        shown = ", ".join(ref.split("!")[-1] for ref in refs[:8])
-        shown += " ..." if len(refs) > 8 else ""
+        shown = _listed([ref.split("!")[-1] for ref in refs])
         ctx.warnings.append(f"{column.header.ref}: {len(refs)} cell{'s' if len(refs) > 1 else ''} "
                             f"of '{column.label}' ({shown}) {'are' if len(refs) > 1 else 'is'} "
                             "formatted as a percentage: read as a percentage of the row's Nominal "
